@@ -21,8 +21,6 @@ Modes (each runs in its own process, so ``ru_maxrss`` is that solver's peak):
 - ``adam``: optax Adam on ``Σ r²`` of the same residual, an lr sweep, then
   the best lr with the full iteration cap.
 
-``--patch-gamma`` (what-if) rewrites ``edit_push``'s ``jnp.maximum(·, 0)`` in the
-normal weight as ``jax.nn.relu`` in that worker only (see ``patch_gamma_relu``);
 ``JAX_ENABLE_X64=1`` in a worker's environment runs it in float64.
 
 Every solver starts at the same raw0, runs the same residual (same Anneal) and
@@ -159,29 +157,6 @@ def load_problem(path: str) -> Problem:
                    b["tau_h"] is not None, b["tau_s"], b["tau_h"], b["n_full"], info)
 
 
-def patch_gamma_relu() -> None:
-    """What-if: ``edit_push`` with its normal weight's ``jnp.maximum(·, 0.0)`` written as ``jax.nn.relu(·)``.
-
-    Same values; a different JVP rule. On jaxlib 0.10.2's CPU backend, float32,
-    ``jit(vmap(jvp))`` of ``jnp.maximum(jnp.sum(a * d, -1), 0.0)`` returns wrong
-    tangents from about 4096 points up (the batched tangents leak into each
-    other); the relu form does not. Patches the function ``fit._residual`` calls.
-    """
-    import inspect
-    import textwrap
-
-    import shadingrig.fit._residual as R
-    import shadingrig.render._model as M
-
-    src = textwrap.dedent(inspect.getsource(M.edit_push))
-    old = "jnp.where(n_ok, jnp.maximum(jnp.sum(n_prime * d, axis=-1), 0.0), 0.0)"
-    if old not in src:
-        raise RuntimeError("edit_push changed: the what-if patch no longer applies")
-    ns = dict(M.__dict__)
-    exec(src.replace(old, "jnp.where(n_ok, jax.nn.relu(jnp.sum(n_prime * d, axis=-1)), 0.0)"), ns)
-    R.edit_push = M.edit_push = ns["edit_push"]
-
-
 def naive_pushes_sum(free: tuple[str, ...]):
     """``Σ_i a_i B_i`` as a user would write it: ``vmap`` of ``edit_push``, summed; no custom_jvp."""
     import jax
@@ -280,16 +255,16 @@ def run_lm(prob: Problem, a) -> dict[str, Any]:
 
 
 def lm_trajectory(prob: Problem, max_steps: int, target: float = 0.0) -> dict[str, Any]:
-    """The same LM solve as ``fit._solve._stage_fn`` (same residual, rtol/atol, max_steps), replayed with a
+    """The same LM solve as ``fit._solve._stage_fn`` (``lm_solver`` + ``solve_scaled``), replayed with a
     ``verbose`` hook that records, per step, the cost of the trial point and of the last accepted one.
 
     Not timed (the host callback slows it); it tells at which step LM first got within 1 % of its final cost.
     """
     import jax
     import jax.numpy as jnp
-    import optimistix as optx
 
-    from shadingrig.fit._residual import make_pushes_sum, residual
+    from shadingrig.fit._residual import make_pushes_sum
+    from shadingrig.fit._solve import lm_solver, solve_scaled
 
     ps = make_pushes_sum(prob.free)
     rec: list[tuple[int, float, float, float]] = []
@@ -301,17 +276,12 @@ def lm_trajectory(prob: Problem, max_steps: int, target: float = 0.0) -> dict[st
         jax.debug.callback(host, kw["num_steps"][1], kw["loss_this_step"][1], kw["loss_last_accepted_step"][1],
                            kw["step_size"][1], ordered=True)
 
-    def fn(raw, args):
-        fixed, data, anneal = args
-        return residual(raw, fixed, data, anneal, ps, prob.three)
-
-    solver = optx.LevenbergMarquardt(rtol=1e-4, atol=1e-7, verbose=verbose)
+    solver = lm_solver(verbose=verbose)
 
     @jax.jit
     def run(raw0, fixed, data, anneal):
-        sol = optx.least_squares(fn, solver, raw0, args=(fixed, data, anneal), max_steps=max_steps, throw=False)
-        r = fn(sol.value, (fixed, data, anneal))
-        return sol.value, sol.stats["num_steps"], jnp.sum(r * r)
+        raw, sol, cost = solve_scaled(solver, raw0, fixed, data, anneal, prob.free, prob.three, max_steps, ps)
+        return raw, sol.stats["num_steps"], cost
 
     _, steps, cost = jax.block_until_ready(run(jnp.asarray(prob.raw0, jnp.result_type(float)), prob.fixed, prob.data, prob.anneal))
     cost = float(cost)
@@ -334,7 +304,7 @@ def jacobian_check(prob: Problem, repeat: int = 2, ref_jac: str | None = None) -
 
     Optimistix's Gauss-Newton step (``optimistix/_solver/gauss_newton.py``) calls
     ``jax.linearize(fn, y)`` at every step, accepted or not, and wraps the
-    linear map in a ``lineax.FunctionLinearOperator``; LM's QR solve
+    linear map in a ``lineax.FunctionLinearOperator``; LM's Cholesky solve (lineax.Normal)
     materialises it (``as_matrix``: the map applied to each of the E·P basis
     vectors). That pair is timed here (jitted, warm) for the project's
     residual and for the naive one, and the size of the linear map's jaxpr
@@ -594,7 +564,6 @@ def main(argv=None) -> int:
     ap.add_argument("--x-scale", choices=("default", "jac"), default="default")
     ap.add_argument("--save-jac", default=None, help="lm: save jacfwd of the project residual at raw0 (.npy)")
     ap.add_argument("--ref-jac", default=None, help="jaccheck: compare the Jacobians with this one (float64)")
-    ap.add_argument("--patch-gamma", action="store_true", help="what-if: edit_push's normal weight through jax.nn.relu")
     ap.add_argument("--skip-trajectory", action="store_true")
     ap.add_argument("--tol", default="off", help="scipy's ftol = xtol = gtol, or 'off' (None: only the target and caps stop TRF)")
     ap.add_argument("--time-cap", type=float, default=120.0)
@@ -613,12 +582,9 @@ def main(argv=None) -> int:
     elif a.mode == "fit":
         out = run_fit(a)
     else:
-        if a.patch_gamma:
-            patch_gamma_relu()
         prob = load_problem(a.problem)
         runner = {"lm": run_lm, "trf": run_trf, "adam": run_adam, "jaccheck": lambda p, a: jacobian_check(p, ref_jac=a.ref_jac)}[a.mode]
         out = runner(prob, a)
-    out["patched_gamma"] = a.patch_gamma
     out["x64"] = bool(jax.config.jax_enable_x64)
     out["import_s"] = t_import
     out["rss_after_import_mib"] = rss_import

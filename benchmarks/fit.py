@@ -20,10 +20,7 @@ keys=1)``), the fitter's own start (``_KeySolver.seeds([], 8)`` → rows →
     ``Σ r²`` c* is the target: every other solver stops at ``≤ 1.01 c*`` or at
     its cap (then its time is a lower bound). Times are warm (after compile);
     compile times apart. Hard-model wrong pixels and shadow IoU at the end.
-    Also, as "what-if" rows (not how the fitter runs today), LM in float64,
-    LM in float32 with ``edit_push``'s normal weight written through
-    ``jax.nn.relu`` (patched in that worker only), and TRF in float64: the
-    same solves with a correct Jacobian, see (c).
+    Also LM in float64, whose Jacobian at raw0 is (c)'s reference.
 (c) what Optimistix's ``jax.linearize`` gets from the custom_jvp (the linear
     map's size), what one LM step's Jacobian costs, project vs naive, and how
     far the jitted float32 Jacobians are from the float64 one.
@@ -33,7 +30,7 @@ Every measurement runs in its own process (peak memory = that process's
 problem is loaded). Other jobs may share the machine: compare the ratios
 within one run, not absolute times across runs; the load average is printed.
 ``--blas-threads 1`` (default) sets ``OPENBLAS_NUM_THREADS`` in every worker:
-LM's QR (lineax → LAPACK) and TRF's SVD run there, and an oversubscribed
+LM's linear solves (lineax → LAPACK) and TRF's SVD run there, and an oversubscribed
 OpenBLAS thread pool made one 12k×80 QR 15× slower here, and LM's stage 8×
 slower at a load average of 4; ``--blas-diagnostic`` times LM once more with the
 inherited setting. About 9 minutes on 2 shared cores.
@@ -172,13 +169,10 @@ def main(argv=None) -> int:
     adam = worker("adam", tmp, "--problem", str(prob_path), "--lrs", a.adam_sweep, "--sweep-iters", str(a.adam_sweep_iters),
                   "--sweep-time-cap", str(a.adam_sweep_cap), "--max-iters", str(a.adam_iters), "--time-cap", str(a.adam_cap),
                   *tgt, env=env_solver)
-    # what-if runs: the same LM and TRF with a correct Jacobian (see (c))
+    # the float64 Jacobian at raw0, the reference for (c)
     env64 = dict(env_solver, JAX_ENABLE_X64="1")
     j64 = tmp / "jacobian_float64.npy"
     lm64 = worker("lm", tmp, "--problem", str(prob_path), "--repeat", "1", "--save-jac", str(j64), *tgt, env=env64, tag="lm_float64")
-    lm_relu = worker("lm", tmp, "--problem", str(prob_path), "--repeat", "1", "--patch-gamma", *tgt, env=env_solver, tag="lm_relu")
-    trf64 = worker("trf", tmp, "--problem", str(prob_path), "--jac", "project", "--time-cap", str(a.trf_cap), *tgt,
-                   env=env64, tag="trf_project_float64")
     jc = worker("jaccheck", tmp, "--problem", str(prob_path), "--ref-jac", str(j64), env=env_solver)
     lm_blas = None
     if a.blas_diagnostic and a.blas_threads != "inherit":
@@ -245,19 +239,9 @@ def main(argv=None) -> int:
         est = trf_p["njev"] * trf_n["one_jac_s"] + (trf_p["seconds_to_target"] - trf_p["jac_total_s"])
         print(f"  TRF naive, estimated to target: {trf_p['njev']} Jacobians (as TRF project needed) × {trf_n['one_jac_s']:.2f} s "
               f"+ the rest ≈ {est:.0f} s ≈ {est / t_lm:.0f}× LM (an estimate, not a measurement)")
-    print("  what-if, the same solves with a correct Jacobian (not how the fitter runs today; see (c)):")
-    for name, d in (("LM, float64 (JAX_ENABLE_X64=1)", lm64), ("LM, float32, normal weight via jax.nn.relu", lm_relu)):
-        tr = d["trajectory"] or {}
-        k = tr.get("first_eval_to_target")
-        t_k = d["warm_s"] * k / max(d["steps"], 1) if k else None
-        q = f"{d['wrong_px']} wrong px, IoU {d['iou']:.3f}"
-        print(f"    {name:44s} {d['steps']:3d} steps {d['warm_s']:7.2f} s ({d['warm_s'] / t_lm:.2f}× LM), Σr² {d['cost']:.4g}, {q}; "
-              + (f"≤ 1.01 c* at evaluation {k}: ≈ {t_k:.2f} s ({t_k / t_lm:.2f}× LM)" if k else "never ≤ 1.01 c*")
-              + f"; compile {d['compile_s']:.1f} s")
-    secs = trf64["seconds_to_target"] if trf64["reached"] else trf64["seconds"]
-    print(f"    {'TRF, project Jacobian, float64':44s} {trf64['iterations']:3d} iters {secs:7.2f} s ({ratio(secs, t_lm, trf64['reached']).strip()} LM), "
-          f"{trf64['njev']} Jacobians, Σr² {trf64['cost']:.4g}, {trf64['wrong_px']} wrong px, IoU {trf64['iou']:.3f}; "
-          f"{'reached' if trf64['reached'] else 'NOT reached'}")
+    tr64 = lm64["trajectory"] or {}
+    print(f"  the same LM in float64 (JAX_ENABLE_X64=1): {lm64['steps']} steps, {lm64['warm_s']:.2f} s "
+          f"({lm64['warm_s'] / t_lm:.2f}× LM), Σr² {lm64['cost']:.4g}, {lm64['wrong_px']} wrong px, IoU {lm64['iou']:.3f}")
     print(f"  Adam lr sweep (≤ {a.adam_sweep_iters} iterations or {a.adam_sweep_cap:g} s each), then lr {adam['lr']:g} "
           f"with ≤ {a.adam_iters} iterations or {a.adam_cap:g} s:")
     for r in adam["sweep"]:
@@ -281,7 +265,7 @@ def main(argv=None) -> int:
     print(f"  linearize + as_matrix (one LM step's Jacobian), warm: project {jp['linearize_as_matrix_s']:.3f} s, "
           f"naive {jn['linearize_as_matrix_s']:.3f} s ({jn['linearize_as_matrix_s'] / jp['linearize_as_matrix_s']:.0f}×); "
           f"jax.jacfwd of the project residual {jp['jacfwd_s']:.3f} s")
-    print(f"  LM per step, warm, whole step (Jacobian, QR of the damped (M+{p['raw_shape'][0] * p['raw_shape'][1]})×"
+    print(f"  LM per step, warm, whole step (Jacobian, Cholesky of Jᵀ J + λ I, J the (M+{p['raw_shape'][0] * p['raw_shape'][1]})×"
           f"{p['raw_shape'][0] * p['raw_shape'][1]} matrix, residual, loop): {t_lm / max(lm['steps'], 1):.3f} s; the lone "
           "Jacobian timings above come from separate calls, at another moment of the machine's load")
     print(f"  project vs naive Jacobian (float32): max |Δ| {jc['max_abs_diff_project_vs_naive']:.3g} (max |J| {jc['max_abs_jac']:.3g}), "
@@ -292,9 +276,8 @@ def main(argv=None) -> int:
             print(f"  float32 {kind} Jacobian (jitted) vs float64 (project = naive there to 1e-16): ‖ΔJ‖/‖J‖ {v['frobenius_rel']:.3g}; "
                   f"{v['columns_over_1pct']} of {v['columns']} live columns off by > 1 % (median {v['column_rel_median']:.3g}, "
                   f"max {v['column_rel_max']:.3g})")
-    print("  cause, found here: jaxlib 0.10.2 XLA:CPU, float32: jit(vmap(jvp(lambda d: jnp.maximum(jnp.sum(a * d, -1), 0.0)))) "
-          "returns wrong tangents from ~4096 points up (op by op, float64, or jax.nn.relu in place of jnp.maximum: right); "
-          "edit_push's normal weight γ has that form, and both jacfwd and the custom_jvp batch tangents")
+    print("  (edit_push's normal weight is written with jax.nn.relu: on jaxlib 0.10.2, XLA:CPU, float32, vmap(jvp) of "
+          "jnp.maximum(·, 0) gave wrong tangents from ~4096 points up; tests/test_residual.py guards it)")
     print()
     load1 = os.getloadavg()
     print(f"total {time.perf_counter() - t_all:.0f} s; load average at end {load1[0]:.1f} / {load1[1]:.1f} / {load1[2]:.1f}; "

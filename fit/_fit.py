@@ -15,6 +15,7 @@ every key dominates at its own light (MODEL.md).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -33,10 +34,10 @@ from shadingrig.rigs import Edit, Key, Rig, Toon, kappa_for_keys, rig_params
 from shadingrig.rigs._errors import ShadingRigError
 from shadingrig.rigs._lights import FORWARD_AXES, UP_AXES
 
-from ._init import View, seed_edits
+from ._init import HIGHLIGHT, LIT, SHADOW, View, seed_edits
 from ._params import DEFAULT_FREE, PARAM_NAMES, Scale, check_free, pack, params_to_numpy, unpack
 from ._residual import Fixed, KeyData
-from ._solve import DEFAULT_SCHEDULE, Stage, enable_compilation_cache, hard_field, run_stage
+from ._solve import DEFAULT_SCHEDULE, Stage, StageResult, enable_compilation_cache, hard_field, run_stage
 
 Progress = Callable[[dict[str, Any]], None]
 
@@ -125,6 +126,12 @@ def _bucket(n: int) -> int:
         if n <= b * 3 // 2:
             return b * 3 // 2
         b *= 2
+
+
+WORKING_SET_MIN = 4096
+"""Full-size stages on more pixels than this solve on a working set (``_KeySolver._working_set``)."""
+WORKING_SET_STEPS = 25
+"""LM steps between two choices of the working set (a stage's steps are split into such rounds)."""
 
 
 def _edit_bucket(e: int) -> int:
@@ -321,6 +328,55 @@ class _KeySolver:
         s = hard_field(raw, fixed, self.data[-1], self.free, self.tau_h is not None)[: self.n_full]
         return int(np.sum(_hard_labels(s, self.tau_s, self.tau_h) != self.levels[-1].label))
 
+    def _working_set(self, raw: np.ndarray, fixed: Fixed) -> KeyData:
+        """The full-size pixels a stage solves on: all of them, or the ``K`` nearest the thresholds.
+
+        A hinge pixel on the right side of its threshold by more than the margin has residual 0 and a
+        zero Jacobian row: it costs the solve time and tells it nothing. Above ``WORKING_SET_MIN``
+        pixels, a full-size stage therefore solves on the ``K = bucket(N / 4)`` pixels with the
+        smallest signed distance ``d`` to their tone's band (wrong pixels first, then those nearest a
+        threshold), ``d = y (S − τ_s)`` with ``y = −1`` painted shadow, ``+1`` lit (and the highlight
+        band's side with three tones). Near an answer 3–18 % of the pixels have ``d < 0.1``
+        (measured on model cases at 256²), so the quarter nearest covers every pixel a stage can flip.
+        Weights are scaled by ``√(K / N)`` so the cost is the full problem's, pixel for pixel; every
+        stage's result is still judged on all pixels (``_wrong_raw``).
+        """
+        data = self.data[-1]
+        n = self.n_full
+        k = _bucket(max(1, n // 4))
+        if n <= WORKING_SET_MIN or k >= n:
+            return data
+        s = hard_field(raw, fixed, data, self.free, self.tau_h is not None)[:n]
+        label = self.levels[-1].label
+        d = np.where(label == SHADOW, self.tau_s - s, s - self.tau_s)
+        if self.tau_h is not None:
+            d = np.where(label == LIT, np.minimum(d, self.tau_h - s), d)
+            d = np.where(label == HIGHLIGHT, s - self.tau_h, d)
+        pick = np.argpartition(d, k - 1)[:k]
+        pick.sort()
+        take = lambda a: a[pick]  # noqa: E731
+        return data._replace(
+            p=take(data.p), n=take(data.n), label=take(data.label), base=take(data.base),
+            weight=take(data.weight) * np.float32(math.sqrt(k / n)),
+        )
+
+    def _run(self, raw: np.ndarray, fixed: Fixed, st: Stage, level: int) -> StageResult:
+        """One stage; at full size on a working set re-chosen every ``WORKING_SET_STEPS`` LM steps."""
+        if level < len(self.data) - 1 or self.n_full <= WORKING_SET_MIN:
+            return run_stage(raw, fixed, self.data[level], st, self.free, self.tau_s, self.tau_h)
+        rounds = max(1, math.ceil(st.max_steps / WORKING_SET_STEPS))
+        part = dataclasses.replace(st, max_steps=WORKING_SET_STEPS)
+        steps, secs = 0, 0.0
+        for _ in range(rounds):
+            res = run_stage(raw, fixed, self._working_set(raw, fixed), part, self.free, self.tau_s, self.tau_h)
+            steps, secs = steps + res.steps, secs + res.seconds
+            if not np.isfinite(res.cost):
+                break
+            raw = res.raw
+            if res.converged:
+                break
+        return StageResult(raw, res.converged, steps, res.cost, secs)
+
     def solve(self, rows: list[dict[str, Any]], stages: Sequence[Stage], record: KeyRecord) -> list[dict[str, Any]]:
         """Run the stages from ``rows``; return the best parameters seen at full size.
 
@@ -333,7 +389,7 @@ class _KeySolver:
         best_raw, best_wrong = raw, self._wrong_raw(raw, fixed)
         for st in stages:
             level = min(st.level, len(self.data) - 1)
-            res = run_stage(raw, fixed, self.data[level], st, self.free, self.tau_s, self.tau_h)
+            res = self._run(raw, fixed, st, level)
             raw = res.raw
             record.iterations += res.steps
             record.converged = record.converged and res.converged

@@ -106,6 +106,23 @@ def make_pushes_sum(free: tuple[str, ...]):
     return pushes_sum
 
 
+def column_norms(raw: Float[Array, "E P"], fixed: Fixed, data: KeyData, softness, free: tuple[str, ...]) -> Float[Array, "E P"]:
+    """``‖w ⊙ ∂S/∂θ_ij‖₂`` per edit and raw parameter: how strongly each raw number moves the field.
+
+    ``w`` is the residual's pixel weight (care weight / √N). The solver divides each raw number
+    by its norm (``fit._solve``), so that LM's damping ``λ I`` acts on numbers of like influence
+    (Marquardt's scaling, fixed within a stage).
+    """
+
+    def one(raw_i, fixed_i):
+        return jax.jacfwd(lambda r: _one_push(r, fixed_i, data, free, fixed.scale, softness))(raw_i)
+
+    jac = jax.vmap(one)(raw, fixed.params)  # (E, N, P)
+    n_real = jnp.maximum(jnp.sum(data.weight > 0), 1)
+    w = data.weight / jnp.sqrt(n_real.astype(jac.dtype))
+    return jnp.sqrt(jnp.einsum("enp,n->ep", jac * jac, w * w)) * fixed.active[:, None]
+
+
 def residual(raw: Float[Array, "E P"], fixed: Fixed, data: KeyData, anneal: Anneal, pushes_sum, three_tones: bool):
     """The residual vector of one key (see the module docstring)."""
     s = data.base + pushes_sum(raw, fixed, data, anneal.mask_softness)

@@ -1,7 +1,8 @@
 """The solve of one key: Optimistix Levenberg-Marquardt over an annealing schedule.
 
 Each stage runs ``optimistix.least_squares`` with ``LevenbergMarquardt``
-(forward-mode Jacobian, formed edit by edit: ``fit._residual``) on one
+(forward-mode Jacobian, formed edit by edit: ``fit._residual``; normal
+equations by Cholesky; variables scaled by their column norms) on one
 pyramid level, from the previous stage's answer. The stage's margin, mask
 softness and ridge are traced scalars, so a problem shape (pixel bucket,
 edit bucket, free parameters, tone count) compiles once and is reused by
@@ -19,19 +20,20 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import lineax as lx
 import numpy as np
 import optimistix as optx
 
 from shadingrig.render._model import EditParams
 
-from ._residual import Anneal, Fixed, KeyData, field_of, make_pushes_sum, residual
+from ._residual import Anneal, Fixed, KeyData, column_norms, field_of, make_pushes_sum, residual
 
 
 @dataclass(frozen=True)
 class Stage:
     """One annealing stage: pyramid level (index), margin, mask softness (rad), ridge, LM steps.
 
-    Keep ``max_steps`` equal across stages: it is static for Optimistix, so each value compiles anew.
+    ``max_steps`` is static for Optimistix: each (level, value) pair compiles once, so keep one value per level.
     """
 
     level: int
@@ -42,13 +44,23 @@ class Stage:
 
 
 DEFAULT_SCHEDULE: tuple[Stage, ...] = (
-    Stage(level=0, margin=0.15, mask_softness=0.3, reg=1e-5),
-    Stage(level=0, margin=0.08, mask_softness=0.15, reg=1e-6),
-    Stage(level=1, margin=0.04, mask_softness=0.06, reg=1e-6),
-    Stage(level=2, margin=0.015, mask_softness=0.02, reg=1e-7),
-    Stage(level=2, margin=0.002, mask_softness=0.003, reg=1e-8),
+    Stage(level=0, margin=0.15, mask_softness=0.3, reg=1e-5, max_steps=50),
+    Stage(level=0, margin=0.08, mask_softness=0.15, reg=1e-6, max_steps=50),
+    Stage(level=1, margin=0.04, mask_softness=0.06, reg=1e-6, max_steps=60),
+    Stage(level=2, margin=0.025, mask_softness=0.03, reg=1e-7, max_steps=100),
+    Stage(level=2, margin=0.015, mask_softness=0.02, reg=1e-7, max_steps=100),
 )
-"""Coarse to fine, soft to hard (levels index the pyramid; the last level is full size)."""
+"""Coarse to fine, soft to firm (levels index the pyramid; the last level is full size).
+
+The margin stops at 0.015 (field units) and the mask softness at 0.02 rad: from the true rig
+perturbed to 67 wrong pixels (model_case 3, 128²), one stage at (0.015, 0.02) comes back to 0 wrong
+pixels, while (0.005, 0.005) stops at 40 and (0.002, 0.003) at 46. A small margin makes a barely
+wrong pixel cost almost nothing, so the solve trades many of them for a few far-wrong ones; the
+hard model is what is scored, and a stage never replaces a better earlier answer (``_KeySolver.solve``).
+Sweep of benchmarks/quality.py's cases at 128²: model IoU median 0.969 → 0.978, worst 0.897 → 0.938
+against the old last stages (0.015, 0.02), (0.002, 0.003) and 100 steps everywhere; most of a
+stage's time is at full size, so the coarse levels take fewer steps.
+"""
 
 
 def enable_compilation_cache(path: str | os.PathLike[str] | None = None) -> Path | None:
@@ -71,21 +83,55 @@ def enable_compilation_cache(path: str | os.PathLike[str] | None = None) -> Path
     return folder
 
 
+_SCALE_FLOOR = 1e-2
+"""Column norms below this fraction of the largest are raised to it (dead numbers stay put)."""
+
+
+def lm_solver(verbose=None) -> optx.LevenbergMarquardt:
+    """The fitter's Optimistix LM (``verbose``: Optimistix's hook, for benchmarks that trace a solve).
+
+    The damped step solves ``[J; √λ I] δ = [r; 0]``; here through the normal equations
+    ``(JᵀJ + λI) δ = Jᵀr`` with Cholesky: one (N × P) matrix product and a P × P factorisation,
+    where QR (Optimistix's default) factorises the tall matrix itself: 44 vs 68 ms per step at 12k
+    pixels and P = 80, same path (the ridge and the column scaling below keep JᵀJ well conditioned).
+    """
+    kw = {} if verbose is None else {"verbose": verbose}
+    return optx.LevenbergMarquardt(rtol=1e-4, atol=1e-7, linear_solver=lx.Normal(lx.Cholesky()), **kw)
+
+
+def solve_scaled(solver, raw0, fixed: Fixed, data: KeyData, anneal: Anneal, free: tuple[str, ...], three_tones: bool,
+                 max_steps: int, pushes_sum=None):
+    """LM on the key's residual in scaled variables ``z = d ⊙ raw`` (traceable; ``jit`` it).
+
+    ``d``: the raw numbers' column norms at the start (``column_norms``), floored at ``_SCALE_FLOOR``
+    of the largest: LM's ``λ I`` damping then weighs every parameter by its influence on the field,
+    so weak ones (anisotropy, bend, bulge) move as readily as position (Marquardt's scaling, fixed
+    for the solve). Returns ``(raw, optimistix solution, Σ r²)``.
+    """
+    pushes_sum = pushes_sum or make_pushes_sum(free)
+
+    def fn(z, args):
+        fixed, data, anneal, d = args
+        return residual(z / d, fixed, data, anneal, pushes_sum, three_tones)
+
+    norms = column_norms(raw0, fixed, data, anneal.mask_softness, free)
+    d = jnp.maximum(norms, _SCALE_FLOOR * jnp.max(norms))
+    d = jnp.where(fixed.active[:, None] > 0, d, 1.0)
+    args = (fixed, data, anneal, d)
+    sol = optx.least_squares(fn, solver, raw0 * d, args=args, max_steps=max_steps, throw=False)
+    r = fn(sol.value, args)
+    return sol.value / d, sol, jnp.sum(r * r)
+
+
 @lru_cache(maxsize=None)
 def _stage_fn(free: tuple[str, ...], three_tones: bool, max_steps: int):
     pushes_sum = make_pushes_sum(free)
-
-    def fn(raw, args):
-        fixed, data, anneal = args
-        return residual(raw, fixed, data, anneal, pushes_sum, three_tones)
-
-    solver = optx.LevenbergMarquardt(rtol=1e-4, atol=1e-7)
+    solver = lm_solver()
 
     @jax.jit
     def run(raw0, fixed: Fixed, data: KeyData, anneal: Anneal):
-        sol = optx.least_squares(fn, solver, raw0, args=(fixed, data, anneal), max_steps=max_steps, throw=False)
-        r = fn(sol.value, (fixed, data, anneal))
-        return sol.value, sol.result == optx.RESULTS.successful, sol.stats["num_steps"], jnp.sum(r * r)
+        raw, sol, cost = solve_scaled(solver, raw0, fixed, data, anneal, free, three_tones, max_steps, pushes_sum)
+        return raw, sol.result == optx.RESULTS.successful, sol.stats["num_steps"], cost
 
     @jax.jit
     def hard_field(raw, fixed: Fixed, data: KeyData):

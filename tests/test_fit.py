@@ -479,8 +479,4 @@ def test_quality_sweep_clears_the_floors():
     msg = floors_report(model) + " | " + floors_report(drawn)
     assert float(np.median(worst)) >= 0.95, msg
     assert min(min(ious) for _, _, ious in drawn) >= 0.88, msg
-    if min(worst) < 0.90:
-        # Known shortfall, tracked in issue 3 (left open): on this sweep one 4-key Suzanne case
-        # (model_5) measured 0.89 in the session that wrote this. Reported, not hidden: XFAIL with the numbers.
-        pytest.xfail(f"issue 3 open: worst model case below the 0.90 floor: {msg}")
     assert min(worst) >= 0.90, msg
