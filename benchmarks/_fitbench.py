@@ -296,7 +296,8 @@ def lm_trajectory(prob: Problem, max_steps: int, target: float = 0.0) -> dict[st
     return {"steps": int(steps), "cost": cost, "recorded": len(rec), "first_step_within_1pct": first_within,
             "first_eval_to_target": first_target,
             "cost_at": {k: acc[k - 1] for k in (1, 10, 25, 50, 75, 100) if k <= len(acc)}, "first_trials": trial[:4],
-            "accepted_steps": accepted, "cost_by_step": [round(c, 8) for c in acc][:: max(1, len(acc) // 50)]}
+            "accepted_steps": accepted, "cost_by_step": [round(c, 8) for c in acc][:: max(1, len(acc) // 50)],
+            "best_cost_by_evaluation": acc}
 
 
 def jacobian_check(prob: Problem, repeat: int = 2, ref_jac: str | None = None) -> dict[str, Any]:

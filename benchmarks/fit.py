@@ -9,7 +9,8 @@ keys=1)``), the fitter's own start (``_KeySolver.seeds([], 8)`` → rows →
     the same process), then a fresh process on the same persistent compile
     cache folder (a new, empty ``SHADINGRIG_JAX_CACHE``): is compile repeated?
 (b) solvers on one fixed stage at full size (``DEFAULT_SCHEDULE[--stage]``'s
-    margin, mask softness and ridge, moved to the full-size level), all from
+    margin, mask softness and ridge at the full-size level; default 3, the
+    first full-size stage the fitter runs), all from
     the same raw0 on the same residual (``fit._residual.residual``):
     Optimistix LM through ``run_stage``; scipy ``least_squares(method="trf")``
     with the jitted residual and ``jax.jit(jax.jacfwd(residual))`` of the
@@ -91,7 +92,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--edits", type=int, default=8)
-    ap.add_argument("--stage", type=int, default=0, help="DEFAULT_SCHEDULE index whose margin/softness/ridge (b) uses, at full size")
+    ap.add_argument("--stage", type=int, default=3, help="DEFAULT_SCHEDULE index whose margin/softness/ridge (b) uses, at full size")
     ap.add_argument("--blas-threads", default="1", help="OPENBLAS_NUM_THREADS for every worker; 'inherit' leaves it as it is")
     ap.add_argument("--blas-diagnostic", action=argparse.BooleanOptionalAction, default=False,
                     help="also time LM with the inherited OpenBLAS setting (one more LM process, slow where it matters)")
@@ -225,6 +226,22 @@ def main(argv=None) -> int:
         print(f"    → LM's own time to ≤ 1.01 c* ≈ {t_k:.2f} s ({k}/{lm['steps']} of its run): against that, TRF naive "
               f"{ratio(trf_n['seconds_to_target'] if trf_n['reached'] else trf_n['seconds'], t_k, trf_n['reached'])}, "
               f"Adam {ratio(adam['seconds'], t_k, adam['reached'])}")
+    best = tr.get("best_cost_by_evaluation") or []
+
+    def lm_time_to(cost: float) -> float | None:
+        """LM's own time to first reach ``cost`` (its replayed path, scaled by its timed run)."""
+        k = next((i + 1 for i, c in enumerate(best) if c <= cost), None)
+        return None if k is None else t_lm * k / max(lm["steps"], 1)
+
+    others = [("TRF naive", trf_n), ("TRF project", trf_p), ("TRF project, x_scale='jac'", trf_s), ("Adam", adam)]
+    stopped = [(n, d) for n, d in others if not d["reached"]]
+    if stopped:
+        print("  the other way round, for solvers stopped before c*: LM's time to the cost where each stopped")
+        for n, d in stopped:
+            secs = d.get("seconds_to_target") if d["reached"] else d["seconds"]
+            t = lm_time_to(d["cost"])
+            print(f"    {n:28s} stopped at Σr² {d['cost']:.4g} after {secs:.1f} s; LM there after "
+                  + (f"{t:.2f} s: {secs / t:.1f}× faster" if t else "— (never)"))
     print(f"  LM warm runs {', '.join(f'{x:.2f}' for x in lm['warm_all_s'])} s (min shown); first call {lm['first_s']:.1f} s "
           f"(XLA compile {lm['compile_log']['backend_compile_s']:.1f} s in {lm['compile_log']['backend_compiles']} executables)")
     for d, name in ((trf_n, "TRF naive"), (trf_p, "TRF project"), (trf_s, "TRF project, x_scale='jac'")):
@@ -255,6 +272,10 @@ def main(argv=None) -> int:
           f"LM ≥ 10× faster than Adam: {'' if adam['reached'] else '≥ '}{r_adam:.2f}× "
           f"({'met' if r_adam >= 10 else 'not shown' if not adam['reached'] else 'NOT met'}"
           f"{'; Adam is ' + format(1 / r_adam, '.1f') + '× faster' if adam['reached'] and r_adam < 1 else ''})")
+    t_adam_cost = None if adam["reached"] else lm_time_to(adam["cost"])
+    if t_adam_cost:
+        print(f"    Adam stopped at its cap above c*; to Adam's own final Σr² {adam['cost']:.4g} LM took {t_adam_cost:.2f} s: "
+              f"{adam['seconds'] / t_adam_cost:.1f}× faster ({'met' if adam['seconds'] / t_adam_cost >= 10 else 'NOT met'} at that cost)")
     print()
 
     # ------------------------------------------------------------- (c) the Jacobian inside LM

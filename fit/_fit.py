@@ -342,23 +342,34 @@ class _KeySolver:
         stage's result is still judged on all pixels (``_wrong_raw``).
         """
         data = self.data[-1]
+        pick = self.working_set_pixels(raw, fixed)
+        if pick is None:
+            return data
+        take = lambda a: a[pick]  # noqa: E731
+        return data._replace(
+            p=take(data.p), n=take(data.n), label=take(data.label), base=take(data.base),
+            weight=take(data.weight) * np.float32(math.sqrt(len(pick) / self.n_full)),
+        )
+
+    def working_set_pixels(self, raw: np.ndarray, fixed: Fixed) -> np.ndarray | None:
+        """Indices (sorted) of the full-size pixels of the working set; ``None``: use them all."""
         n = self.n_full
         k = _bucket(max(1, n // 4))
         if n <= WORKING_SET_MIN or k >= n:
-            return data
-        s = hard_field(raw, fixed, data, self.free, self.tau_h is not None)[:n]
+            return None
+        s = hard_field(raw, fixed, self.data[-1], self.free, self.tau_h is not None)[:n]
+        pick = np.argpartition(self.band_distance(s), k - 1)[:k]
+        pick.sort()
+        return pick
+
+    def band_distance(self, s: np.ndarray) -> np.ndarray:
+        """Signed distance of each full-size pixel's field to its painted tone's band (< 0: wrong)."""
         label = self.levels[-1].label
         d = np.where(label == SHADOW, self.tau_s - s, s - self.tau_s)
         if self.tau_h is not None:
             d = np.where(label == LIT, np.minimum(d, self.tau_h - s), d)
             d = np.where(label == HIGHLIGHT, s - self.tau_h, d)
-        pick = np.argpartition(d, k - 1)[:k]
-        pick.sort()
-        take = lambda a: a[pick]  # noqa: E731
-        return data._replace(
-            p=take(data.p), n=take(data.n), label=take(data.label), base=take(data.base),
-            weight=take(data.weight) * np.float32(math.sqrt(k / n)),
-        )
+        return d
 
     def _run(self, raw: np.ndarray, fixed: Fixed, st: Stage, level: int) -> StageResult:
         """One stage; at full size on a working set re-chosen every ``WORKING_SET_STEPS`` LM steps."""

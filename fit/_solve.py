@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import lineax as lx
@@ -94,9 +95,16 @@ def lm_solver(verbose=None) -> optx.LevenbergMarquardt:
     ``(JᵀJ + λI) δ = Jᵀr`` with Cholesky: one (N × P) matrix product and a P × P factorisation,
     where QR (Optimistix's default) factorises the tall matrix itself: 44 vs 68 ms per step at 12k
     pixels and P = 80, same path (the ridge and the column scaling below keep JᵀJ well conditioned).
+
+    The trust region grows (λ ÷ 3.5) when a step achieves half the reduction its linear model
+    predicted, not 99 % (Optimistix's default): the hinge's model is rarely that good, and with the
+    default λ stayed large. One 256² stage from the seeds, 100 steps: Σr² 9.39e-5 → 7.29e-5,
+    wrong pixels 42 → 31 (benchmarks/fit.py's problem, stage 3).
     """
     kw = {} if verbose is None else {"verbose": verbose}
-    return optx.LevenbergMarquardt(rtol=1e-4, atol=1e-7, linear_solver=lx.Normal(lx.Cholesky()), **kw)
+    lm = optx.LevenbergMarquardt(rtol=1e-4, atol=1e-7, linear_solver=lx.Normal(lx.Cholesky()), **kw)
+    return eqx.tree_at(lambda s: s.search, lm, optx.ClassicalTrustRegion(high_cutoff=0.5, low_cutoff=0.01,
+                                                                          high_constant=3.5, low_constant=0.25))
 
 
 def solve_scaled(solver, raw0, fixed: Fixed, data: KeyData, anneal: Anneal, free: tuple[str, ...], three_tones: bool,
