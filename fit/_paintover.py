@@ -46,7 +46,7 @@ def plain_tones(job: Job, keyframe: Keyframe, mesh=None, backend: str | None = N
     if not g.mask.any():
         centre = ", ".join(f"{c:.4g}" for c in mesh.centre)
         raise ShadingRigError(
-            f"the mesh is not in view of keyframe {keyframe.name}'s camera: none of its {cam.width}×{cam.height} "
+            f"{job.path}: the mesh is not in view of keyframe {keyframe.name}'s camera: none of its {cam.width}×{cam.height} "
             f"rays hits {Path(job.mesh_path).name}; aim the camera's target at the mesh (its bounding-box "
             f"centre is [{centre}]) and move it back until the mesh fits"
         )

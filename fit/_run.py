@@ -44,7 +44,7 @@ def prepare_keys(job: Job, mesh) -> tuple[list[KeySpec], dict[str, tuple[np.ndar
         gb = gbuffer(mesh, cam, job.fit_options.backend)
         if not gb.mask.any():
             raise ShadingRigError(
-                f"the mesh {Path(job.mesh_path).name} is not in view of keyframe {kf.name}'s camera: "
+                f"{job.path}: the mesh {Path(job.mesh_path).name} is not in view of keyframe {kf.name}'s camera: "
                 "aim the camera's target at the mesh and move it back until the mesh fits"
             )
         care = check_target(labels, gb.mask, kf.target_path)

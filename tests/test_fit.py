@@ -151,7 +151,7 @@ def make_bad_job(case: str, folder: Path, mesh) -> tuple[Path, list[str]]:
         pos = np.asarray(cam.position)
         away = pos + (pos - np.asarray(cam.target))
         kf["camera"] = {"target": [float(x) for x in away]}
-        frags = ["suzanne.obj", "key0", "aim the camera"]
+        frags = [str(folder / "job.json"), "suzanne.obj", "key0", "aim the camera"]
     elif case == "missing_mesh":
         job_kw["mesh_path"] = folder / "nope.obj"
         frags = [str(folder / "nope.obj"), "does not exist", "fix the path"]

@@ -118,7 +118,7 @@ def test_mesh_out_of_view(tmp_path: Path):
     with pytest.raises(ShadingRigError) as e:
         write_paintover(job, tmp_path / "out", backend="embree")
     msg = str(e.value)
-    assert msg.startswith("the mesh is not in view of keyframe away's camera:") and "suzanne.obj" in msg
+    assert msg.startswith(f"{path}: the mesh is not in view of keyframe away's camera:") and "suzanne.obj" in msg
     assert not (tmp_path / "out" / "front.png").exists()  # nothing half-written
 
 
