@@ -12,10 +12,16 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-import typer
+# Before numpy loads (shadingrig.rigs imports it): OpenBLAS on one thread unless the user chose.
+# The fit's BLAS work is one N × 80 product per LM step, which a second thread does not speed up
+# (one key at 256²: 4.0 s on one thread vs 4.5 s with the default pool, idle 2-core machine), and
+# an oversubscribed pool made a 12k × 80 QR 15× slower under load (benchmarks/fit.py's note).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from shadingrig import __version__
-from shadingrig.rigs._errors import ShadingRigError
+import typer  # noqa: E402
+
+from shadingrig import __version__  # noqa: E402
+from shadingrig.rigs._errors import ShadingRigError  # noqa: E402
 
 app = typer.Typer(
     name="shadingrig",

@@ -104,6 +104,25 @@ def test_python_m_shadingrig_help_and_version():
     assert version.stdout.strip() == f"shadingrig {__version__}"
 
 
+@pytest.mark.parametrize("given", [None, "2"])
+def test_the_command_runs_openblas_on_one_thread_unless_the_user_chose(given):
+    """The command sets OPENBLAS_NUM_THREADS before numpy loads (where OpenBLAS reads it), keeping a user's value."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    # the thread count OpenBLAS itself reports (numpy's bundled scipy-openblas, as pinned), and the variable
+    code = (
+        "import ctypes, glob, os, shadingrig._cli, numpy\n"
+        "libs = glob.glob(os.path.join(os.path.dirname(numpy.__file__), '..', 'numpy.libs', '*openblas*'))\n"
+        "print(ctypes.CDLL(libs[0]).scipy_openblas_get_num_threads64_(), os.environ['OPENBLAS_NUM_THREADS'])\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == [given or "1", given or "1"]
+
+
 def test_python_m_shadingrig_user_error_is_one_line(tmp_path):
     p = subprocess.run([sys.executable, "-m", "shadingrig", "render", str(tmp_path / "nope.json"), "-o",
                         str(tmp_path / "x.png"), "--light", "0,1,0"], capture_output=True, text=True, timeout=60)
