@@ -128,6 +128,8 @@ def _bucket(n: int) -> int:
         b *= 2
 
 
+WARM_FIRST_STAGE = 2
+"""A warm-started key's short solve starts at this stage of the schedule (``_solve_warm``)."""
 WORKING_SET_MIN = 4096
 """Full-size stages on more pixels than this solve on a working set (``_KeySolver._working_set``)."""
 WORKING_SET_STEPS = 25
@@ -415,6 +417,19 @@ class _KeySolver:
         return self._rows(best_raw, fixed, e)
 
 
+def _solve_warm(ks: _KeySolver, rows: list[dict[str, Any]], settings: FitSettings, rec: KeyRecord) -> list[dict[str, Any]]:
+    """A key warm-started from a solved neighbour: the firm stages alone, and the whole schedule; the better.
+
+    From a neighbour's answer the soft, wide first stages can pull a good start apart (and not always
+    back) or free it from the neighbour's local minimum: neither wins every time (quality sweep at
+    128²: firm stages alone raised the multi-key cases 0.959–0.986 → 0.980–0.995 and dropped one to
+    0.898), so both run and the fewer wrong pixels at full size win.
+    """
+    firm = ks.solve(rows, settings.schedule[WARM_FIRST_STAGE:], rec)
+    whole = ks.solve(rows, settings.schedule, rec)
+    return firm if ks.wrong_fraction(firm) <= ks.wrong_fraction(whole) else whole
+
+
 def _unwrap_rotation(rot: float, ref: float) -> float:
     """The representative of ``rot`` (± multiples of 360°) nearest to ``ref``."""
     return rot + 360.0 * round((ref - rot) / 360.0)
@@ -502,7 +517,10 @@ def fit_rig(
             names += _new_names(names + [e.name for e in locked_edits], len(new))
             for other in solved.values():
                 other += [dict(r, gain=0.0) for r in new]
-        rows = ks.solve(rows, settings.schedule, rec)
+        if warm is None:
+            rows = ks.solve(rows, settings.schedule, rec)
+        else:
+            rows = _solve_warm(ks, rows, settings, rec)
         for _ in range(settings.reseed_rounds):
             room = settings.max_edits - len(locked_edits) - len(rows)
             if room <= 0 or ks.wrong_fraction(rows) < 0.002:
