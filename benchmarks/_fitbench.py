@@ -398,19 +398,19 @@ def run_trf(prob: Problem, a) -> dict[str, Any]:
         tj.append(time.perf_counter() - t0)
     counts = {"nfev": 0, "njev": 0, "fun_s": 0.0, "jac_s": 0.0}
 
-    def fun(x):
-        counts["nfev"] += 1
-        t = time.perf_counter()
-        r = np.asarray(fun_j(jnp.asarray(x, dt), *args), np.float64)
-        counts["fun_s"] += time.perf_counter() - t
-        return r
+    def counted(fn_j, n_key: str, s_key: str):
+        """``fn_j`` for scipy (float64 NumPy in and out), counting its calls and seconds."""
 
-    def jac(x):
-        counts["njev"] += 1
-        t = time.perf_counter()
-        j = np.asarray(jac_j(jnp.asarray(x, dt), *args), np.float64)
-        counts["jac_s"] += time.perf_counter() - t
-        return j
+        def f(x):
+            counts[n_key] += 1
+            t = time.perf_counter()
+            out = np.asarray(fn_j(jnp.asarray(x, dt), *args), np.float64)
+            counts[s_key] += time.perf_counter() - t
+            return out
+
+        return f
+
+    fun, jac = counted(fun_j, "nfev", "fun_s"), counted(jac_j, "njev", "jac_s")
 
     trace: list[tuple[float, float]] = []
     state = {"reached": False, "timed_out": False, "best": np.inf, "best_x": x0}

@@ -353,12 +353,17 @@ class _KeySolver:
             weight=take(data.weight) * np.float32(math.sqrt(len(pick) / self.n_full)),
         )
 
+    @property
+    def uses_working_set(self) -> bool:
+        """Whether full-size stages solve on a working set (more than ``WORKING_SET_MIN`` pixels)."""
+        return self.n_full > WORKING_SET_MIN
+
     def working_set_pixels(self, raw: np.ndarray, fixed: Fixed) -> np.ndarray | None:
         """Indices (sorted) of the full-size pixels of the working set; ``None``: use them all."""
-        n = self.n_full
-        k = _bucket(max(1, n // 4))
-        if n <= WORKING_SET_MIN or k >= n:
+        if not self.uses_working_set:
             return None
+        n = self.n_full
+        k = _bucket(n // 4)  # < n: bucket(m) ≤ 1.5 m for m ≥ 1024
         s = hard_field(raw, fixed, self.data[-1], self.free, self.tau_h is not None)[:n]
         pick = np.argpartition(self.band_distance(s), k - 1)[:k]
         pick.sort()
@@ -375,7 +380,7 @@ class _KeySolver:
 
     def _run(self, raw: np.ndarray, fixed: Fixed, st: Stage, level: int) -> StageResult:
         """One stage; at full size on a working set re-chosen every ``WORKING_SET_STEPS`` LM steps."""
-        if level < len(self.data) - 1 or self.n_full <= WORKING_SET_MIN:
+        if level < len(self.data) - 1 or not self.uses_working_set:
             return run_stage(raw, fixed, self.data[level], st, self.free, self.tau_s, self.tau_h)
         rounds = max(1, math.ceil(st.max_steps / WORKING_SET_STEPS))
         part = dataclasses.replace(st, max_steps=WORKING_SET_STEPS)

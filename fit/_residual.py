@@ -80,6 +80,17 @@ def _one_push(raw_i, fixed_i, data: KeyData, free, scale, softness):
     return edit_push(e, data.p, data.n, data.light, data.up, data.forward, softness)
 
 
+def _edit_jacobian(raw_i, fixed_i, data: KeyData, free, scale, softness) -> Float[Array, "N P"]:
+    """``∂B_i/∂θ_i`` of one edit's push at every pixel (``P`` forward passes)."""
+    return jax.jacfwd(lambda r: _one_push(r, fixed_i, data, free, scale, softness))(raw_i)
+
+
+def _pixel_weight(data: KeyData) -> Float[Array, " N"]:
+    """The residual's pixel weight: care weight / √N, N the cared-for pixels (costs compare across levels)."""
+    n_real = jnp.maximum(jnp.sum(data.weight > 0), 1)
+    return data.weight / jnp.sqrt(n_real.astype(data.weight.dtype))
+
+
 def make_pushes_sum(free: tuple[str, ...]):
     """``(raw, fixed, data, softness) ↦ Σ_i a_i B_i`` with the edit-by-edit Jacobian as its JVP."""
 
@@ -94,8 +105,8 @@ def make_pushes_sum(free: tuple[str, ...]):
         draw = tangents[0]
 
         def one(raw_i, fixed_i):
-            f = lambda r: _one_push(r, fixed_i, data, free, fixed.scale, softness)
-            return f(raw_i), jax.jacfwd(f)(raw_i)
+            return (_one_push(raw_i, fixed_i, data, free, fixed.scale, softness),
+                    _edit_jacobian(raw_i, fixed_i, data, free, fixed.scale, softness))
 
         b, jac = jax.vmap(one)(raw, fixed.params)  # (E, N), (E, N, P)
         a = fixed.active
@@ -113,13 +124,8 @@ def column_norms(raw: Float[Array, "E P"], fixed: Fixed, data: KeyData, softness
     by its norm (``fit._solve``), so that LM's damping ``λ I`` acts on numbers of like influence
     (Marquardt's scaling, fixed within a stage).
     """
-
-    def one(raw_i, fixed_i):
-        return jax.jacfwd(lambda r: _one_push(r, fixed_i, data, free, fixed.scale, softness))(raw_i)
-
-    jac = jax.vmap(one)(raw, fixed.params)  # (E, N, P)
-    n_real = jnp.maximum(jnp.sum(data.weight > 0), 1)
-    w = data.weight / jnp.sqrt(n_real.astype(jac.dtype))
+    jac = jax.vmap(lambda r, f: _edit_jacobian(r, f, data, free, fixed.scale, softness))(raw, fixed.params)  # (E, N, P)
+    w = _pixel_weight(data)
     return jnp.sqrt(jnp.einsum("enp,n->ep", jac * jac, w * w)) * fixed.active[:, None]
 
 
@@ -128,8 +134,7 @@ def residual(raw: Float[Array, "E P"], fixed: Fixed, data: KeyData, anneal: Anne
     s = data.base + pushes_sum(raw, fixed, data, anneal.mask_softness)
     m = anneal.margin
     y = jnp.where(data.label == SHADOW, -1.0, 1.0)
-    n_real = jnp.maximum(jnp.sum(data.weight > 0), 1)
-    w = data.weight / jnp.sqrt(n_real.astype(s.dtype))
+    w = _pixel_weight(data)
     r_a = jnp.where(data.label == HIGHLIGHT, 0.0, w * jax.nn.relu(m - y * (s - anneal.tau_s)))
     parts = [r_a]
     if three_tones:
