@@ -1,16 +1,19 @@
-"""Fitting a rig to paintings: keys in order, edits seeded, solved, re-seeded and pruned.
+"""Fitting a rig to paintings: one solve over every key, edits seeded across keys, re-seeded, merged, pruned.
 
 ``fit_rig`` is the library entry: a mesh, keys (a light and the paintings
 made under it, each with its camera) and the toon block in; a ``Rig`` and
 per-key records out. The job file, targets, report and command line are
 layers over it (``fit._run``).
 
-Keys are solved one after another: the first from the painting's own
-initialisation (``fit._init``), each next one warm-started from the nearest
-already-solved light, its rotations unwrapped to the short way round. The
-same edits (same names) carry through every key; an edit added for one key
-gets gain 0 at the keys solved before it. ``κ`` is the smallest for which
-every key dominates at its own light (MODEL.md).
+The unknowns are the rig itself: every edit's stored keys at once
+(``fit._residual``). MODEL.md version 2's linear blend is exact at the keys,
+so each painting is scored against the rig as it plays at its light, and the
+keys are coupled: each edit changes as little as it can between neighbouring
+keys, keeps the sign of its gain (it fades, it does not flip), keeps its
+rotation unwrapped, and keeps its locator in a shell just outside the mesh
+(``fit._shell``). Seeding matches the regions to paint across keys, so one
+painted shape is one edit carried through its keys (``fit._init``); edits
+that end up doing the same thing are merged, edits that do nothing pruned.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float, Int
@@ -30,14 +34,16 @@ from shadingrig.render._camera import Camera
 from shadingrig.render._gbuffer import GBuffer, gbuffer
 from shadingrig.render._mesh import Mesh
 from shadingrig.render._model import EditParams, as_params, edit_pushes
-from shadingrig.rigs import Edit, Key, Rig, Toon, kappa_for_keys, rig_params
+from shadingrig.rigs import Edit, Key, Rig, Toon, rig_params
 from shadingrig.rigs._errors import ShadingRigError
 from shadingrig.rigs._lights import FORWARD_AXES, UP_AXES
 
-from ._init import HIGHLIGHT, LIT, SHADOW, View, seed_edits
-from ._params import DEFAULT_FREE, PARAM_NAMES, Scale, check_free, pack, params_to_numpy, unpack
-from ._residual import Fixed, KeyData
+from ._init import HIGHLIGHT, LIT, SHADOW, View, group_regions, regions, seed_group
+from ._params import DEFAULT_FREE, PARAM_NAMES, Scale, anchor_frames, check_free, pack, params_to_numpy, unpack
+from ._residual import Coupling, Fixed, KeyData, coupling_features
+from ._shell import make_shell
 from ._solve import DEFAULT_SCHEDULE, Stage, StageResult, enable_compilation_cache, hard_field, run_stage
+from ._sweep import neighbour_pairs
 
 Progress = Callable[[dict[str, Any]], None]
 
@@ -128,10 +134,8 @@ def _bucket(n: int) -> int:
         b *= 2
 
 
-WARM_FIRST_STAGE = 2
-"""A warm-started key's short solve starts at this stage of the schedule (``_solve_warm``)."""
 WORKING_SET_MIN = 4096
-"""Full-size stages on more pixels than this solve on a working set (``_KeySolver._working_set``)."""
+"""Full-size stages on more pixels than this (at the largest key) solve on a working set (``_RigSolver._working_set``)."""
 WORKING_SET_STEPS = 25
 """LM steps between two choices of the working set (a stage's steps are split into such rounds)."""
 
@@ -182,9 +186,9 @@ def _build_level(mesh: Mesh, key: KeySpec, f: int, backend: str, cast: bool, cac
     )
 
 
-def _key_data(level: _Level, light: np.ndarray, up: str, base_extra: np.ndarray) -> KeyData:
+def _key_data(level: _Level, light: np.ndarray, up: str, base_extra: np.ndarray, nb: int) -> KeyData:
+    """One key's pixels at one level, padded to ``nb`` (no leading key axis)."""
     n_real = len(level.p)
-    nb = _bucket(n_real)
     pad = nb - n_real
     dt = jnp.result_type(float)
     base = level.n @ light
@@ -245,194 +249,305 @@ def _rows_from_params(p: dict[str, np.ndarray], count: int) -> list[dict[str, An
     return [{name: (p[name][i].copy() if name == "position" else float(p[name][i])) for name in PARAM_NAMES} for i in range(count)]
 
 
-# --------------------------------------------------------------- per key
+def _stack_keys(per_key: Sequence[KeyData]) -> KeyData:
+    """Per-key ``KeyData`` of one pixel count stacked on a leading key axis."""
+    return KeyData(*(jnp.stack(f) for f in zip(*per_key)))
+
+
+Rows = list[list[dict[str, Any]]]
+"""``rows[k][i]``: edit ``i``'s parameters (MODEL.md's names) at key ``k``."""
+
+
+# --------------------------------------------------------------- the rig
+def _neighbours(lights: Sequence[np.ndarray]) -> list[list[tuple[int, float]]]:
+    """Per key its neighbours in MODEL.md's blend and their coupling weights ``1 / Ω`` (radians)."""
+    out: list[list[tuple[int, float]]] = [[] for _ in lights]
+    if len(lights) < 2:
+        return out
+    for i, j in neighbour_pairs(np.asarray(lights)):
+        w = 1.0 / max(math.acos(float(np.clip(lights[i] @ lights[j], -1.0, 1.0))), 1e-3)
+        out[i].append((j, w))
+        out[j].append((i, w))
+    return out
+
+
+def _coupling_for(targets: Sequence[np.ndarray], weights: Sequence[float], shape: tuple[int, int]) -> Coupling:
+    """The coupling rows of one key's block: its neighbours' features as targets, padded to 1, 2, 4, … rows."""
+    q = max(1, len(targets))
+    qb = 1
+    while qb < q:
+        qb *= 2
+    t = np.zeros((qb,) + shape)
+    w = np.zeros(qb)
+    for i, (ti, wi) in enumerate(zip(targets, weights)):
+        t[i], w[i] = ti, wi
+    dt = jnp.result_type(float)
+    return Coupling(jnp.zeros(qb, jnp.int32), jnp.asarray(t, dt), jnp.asarray(w, dt))
+
+
+_features = jax.jit(coupling_features, static_argnums=1)
+
+
 @dataclass
-class _KeySolver:
+class _RigSolver:
+    """Every key's pixels at every pyramid level, stacked; the solve, scoring and seeding of a rig."""
+
     mesh: Mesh
-    key: KeySpec
+    keys: Sequence[KeySpec]
     toon: Toon
     up: str
     settings: FitSettings
-    locked: list[dict[str, np.ndarray]]
+    locked: list[list[dict[str, np.ndarray]]]  # per key, the locked edits' values there
     cache: dict
     progress: Progress | None
 
     def __post_init__(self) -> None:
-        cam = self.key.paintings[0].camera
-        self.factors = _level_factors(cam.width, cam.height)
         cast = self.toon.cast_shadows
-        self.levels = [_build_level(self.mesh, self.key, f, self.settings.backend, cast, self.cache) for f in self.factors]
-        self.data = [
-            _key_data(lv, self.key.light, self.up, _locked_field(self.locked, lv, self.key.light, self.up)) for lv in self.levels
-        ]
+        self.lights = [np.asarray(k.light, np.float64) for k in self.keys]
+        self.levels: list[list[_Level]] = []  # [key][level]
+        for key in self.keys:
+            cam = key.paintings[0].camera
+            factors = _level_factors(cam.width, cam.height)
+            self.levels.append([_build_level(self.mesh, key, f, self.settings.backend, cast, self.cache) for f in factors])
+        self.n_levels = len(self.levels[0])
+        self.n_full = [len(lv[-1].p) for lv in self.levels]
+        for key, n in zip(self.keys, self.n_full):
+            if n == 0:
+                names = ", ".join(p.name for p in key.paintings)
+                raise ShadingRigError(f"key {key.name!r} ({names}) has no painted pixel on the mesh")
+        self.data: list[KeyData] = []
+        for li in range(self.n_levels):
+            nb = _bucket(max(len(lv[li].p) for lv in self.levels))
+            self.data.append(_stack_keys([
+                _key_data(lv[li], L, self.up, _locked_field(lk, lv[li], L, self.up), nb)
+                for lv, L, lk in zip(self.levels, self.lights, self.locked)
+            ]))
         self.pivot = np.asarray(self.mesh.centre, np.float64)
-        self.scale = Scale(jnp.asarray(self.pivot, jnp.result_type(float)), jnp.asarray(self.mesh.diagonal, jnp.result_type(float)))
+        dt = jnp.result_type(float)
+        self.scale = Scale(jnp.asarray(self.pivot, dt), jnp.asarray(self.mesh.diagonal, dt), make_shell(self.mesh, self.pivot))
         self.free = check_free(self.settings.free)
         self.tau_s = self.toon.shadow_threshold
         self.tau_h = self.toon.highlight_threshold
-        self.n_full = len(self.levels[-1].p)
-        if self.n_full == 0:
-            names = ", ".join(p.name for p in self.key.paintings)
-            raise ShadingRigError(f"key {self.key.name!r} ({names}) has no painted pixel on the mesh")
+        self.neighbours = _neighbours(self.lights)
+        self.iterations = 0
+        self.converged = True
+        self.stages: list[dict[str, Any]] = []
+
+    @property
+    def K(self) -> int:
+        return len(self.keys)
 
     # --- fixed data for a set of edit rows
-    def _fixed(self, rows: list[dict[str, Any]]) -> tuple[Fixed, np.ndarray, int]:
-        e = len(rows)
+    def _fixed(self, rows: Rows, anchors: Sequence[np.ndarray]) -> tuple[Fixed, np.ndarray, int]:
+        e = len(anchors)
         e_pad = _edit_bucket(e)
-        stacked = _stack_rows(rows, self.pivot, e_pad)
+        stacked = [_stack_rows(r, self.pivot, e_pad) for r in rows]
+        per_key = {name: np.stack([s[name] for s in stacked]) for name in stacked[0]}
+        anchor = anchor_frames(list(anchors) + [anchors[0]] * (e_pad - e))
         dt = jnp.result_type(float)
-        raw0 = pack(stacked, self.free, self.scale)
+        raw0 = np.stack([pack(s, self.free, self.scale, anchor) for s in stacked])
         fixed = Fixed(
-            params=as_params(stacked),
+            params=as_params(per_key),
             active=jnp.asarray(np.arange(e_pad) < e, dt),
+            anchor=jnp.asarray(anchor, dt),
             scale=self.scale,
             raw0=jnp.asarray(raw0, dt),
         )
         return fixed, raw0, e
 
-    def _rows(self, raw: np.ndarray, fixed: Fixed, e: int) -> list[dict[str, Any]]:
-        p = params_to_numpy(unpack(jnp.asarray(raw, jnp.result_type(float)), fixed.params, self.free, self.scale))
-        return _rows_from_params(p, e)
+    def _rows(self, raw: np.ndarray, fixed: Fixed, e: int) -> Rows:
+        dt = jnp.result_type(float)
+        out = []
+        for k in range(self.K):
+            params_k = type(fixed.params)(*(x[k] for x in fixed.params))
+            p = params_to_numpy(unpack(jnp.asarray(raw[k], dt), params_k, fixed.anchor, self.free, self.scale))
+            out.append(_rows_from_params(p, e))
+        return out
 
-    def field_full(self, rows: list[dict[str, Any]]) -> np.ndarray:
-        data = self.data[-1]
-        if not rows:
-            return np.asarray(data.base)[: self.n_full]
-        fixed, raw0, _ = self._fixed(rows)
-        return hard_field(raw0, fixed, data, self.free, self.tau_h is not None)[: self.n_full]
+    def _field_raw(self, raw: np.ndarray, fixed: Fixed) -> list[np.ndarray]:
+        s = hard_field(raw, fixed, self.data[-1], self.free, self.tau_h is not None)
+        return [s[k, : self.n_full[k]] for k in range(self.K)]
 
-    def wrong_fraction(self, rows: list[dict[str, Any]]) -> float:
-        s = self.field_full(rows)
-        return float(np.mean(_hard_labels(s, self.tau_s, self.tau_h) != self.levels[-1].label))
+    def fields(self, rows: Rows, anchors: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """The hard field at every key's full-size pixels."""
+        if not anchors:
+            return [np.asarray(self.data[-1].base[k])[: self.n_full[k]] for k in range(self.K)]
+        fixed, raw0, _ = self._fixed(rows, anchors)
+        return self._field_raw(raw0, fixed)
 
-    def views(self, rows: list[dict[str, Any]]) -> list[View]:
-        s = self.field_full(rows)
-        lv = self.levels[-1]
-        cur = _hard_labels(s, self.tau_s, self.tau_h)
+    def wrong_fractions(self, fields: Sequence[np.ndarray]) -> np.ndarray:
+        """Per key, the fraction of cared-for full-size pixels whose hard tone is wrong."""
+        return np.asarray([
+            float(np.mean(_hard_labels(s, self.tau_s, self.tau_h) != lv[-1].label)) for s, lv in zip(fields, self.levels)
+        ])
+
+    def score(self, rows: Rows, anchors: Sequence[np.ndarray]) -> float:
+        """The mean over keys of the wrong fraction (every key counts alike)."""
+        return float(np.mean(self.wrong_fractions(self.fields(rows, anchors))))
+
+    def _score_raw(self, raw: np.ndarray, fixed: Fixed) -> float:
+        return float(np.mean(self.wrong_fractions(self._field_raw(raw, fixed))))
+
+    def views(self, k: int, field: np.ndarray) -> list[View]:
+        lv = self.levels[k][-1]
+        cur = _hard_labels(field, self.tau_s, self.tau_h)
         out, start = [], 0
         for (i, flat, (h, w)), gb, lab in zip(lv.index, lv.gbufs, lv.labels):
-            k = len(flat)
+            n = len(flat)
             cur_img = np.full(h * w, -1, np.int32)
             s_img = np.zeros(h * w)
-            cur_img[flat] = cur[start : start + k]
-            s_img[flat] = s[start : start + k]
-            start += k
+            cur_img[flat] = cur[start : start + n]
+            s_img[flat] = field[start : start + n]
+            start += n
             out.append(View(label=lab, current=cur_img.reshape(h, w), field=s_img.reshape(h, w),
                             position=gb.position, normal=gb.normal, mask=gb.mask))
         return out
 
-    def seeds(self, rows: list[dict[str, Any]], max_new: int) -> list[dict[str, Any]]:
-        min_px = max(6, int(self.settings.min_region_fraction * self.n_full))
-        return seed_edits(self.views(rows), self.tau_s, self.tau_h, self.pivot, self.mesh.diagonal, self.up, max_new, min_px)
+    def seeds(self, rows: Rows, anchors: Sequence[np.ndarray], max_new: int) -> tuple[Rows, list[np.ndarray]]:
+        """New edits for the regions still to paint, matched across keys: ``(rows per key, anchors)``."""
+        if max_new <= 0:
+            return [[] for _ in range(self.K)], []
+        fields = self.fields(rows, anchors)
+        per_key = []
+        for k in range(self.K):
+            min_px = max(6, int(self.settings.min_region_fraction * self.n_full[k]))
+            per_key.append(regions(self.views(k, fields[k]), self.tau_s, self.tau_h, min_px))
+        groups = group_regions(per_key, self.lights, self.pivot)[:max_new]
+        new_rows: Rows = [[] for _ in range(self.K)]
+        new_anchors = []
+        for g in groups:
+            seeded, anchor = seed_group(g, self.lights, self.pivot, self.mesh.diagonal, self.up)
+            for k in range(self.K):
+                new_rows[k].append(seeded[k])
+            new_anchors.append(anchor)
+        return new_rows, new_anchors
 
-    def _wrong_raw(self, raw: np.ndarray, fixed: Fixed) -> int:
-        """Cared-for full-size pixels whose hard tone is wrong, for a raw array."""
-        s = hard_field(raw, fixed, self.data[-1], self.free, self.tau_h is not None)[: self.n_full]
-        return int(np.sum(_hard_labels(s, self.tau_s, self.tau_h) != self.levels[-1].label))
+    # --- the solve: key by key (Gauss-Seidel over the coupled problem)
+    def _block(self, fixed: Fixed, k: int) -> Fixed:
+        """Key ``k``'s block of the fixed data (leading axis 1)."""
+        return fixed._replace(params=type(fixed.params)(*(x[k : k + 1] for x in fixed.params)), raw0=fixed.raw0[k : k + 1])
 
-    def _working_set(self, raw: np.ndarray, fixed: Fixed) -> KeyData:
-        """The full-size pixels a stage solves on: all of them, or the ``K`` nearest the thresholds.
+    def _coupling(self, raw: np.ndarray, k: int) -> Coupling:
+        """Key ``k``'s coupling rows: its neighbours' current features as targets."""
+        nb = self.neighbours[k]
+        feats = np.asarray(_features(jnp.asarray(raw, jnp.result_type(float)), self.free)) if nb else None
+        return _coupling_for([feats[j] for j, _ in nb] if nb else [], [w for _, w in nb], raw.shape[1:])
+
+    def _working_set(self, raw_k: np.ndarray, fixed_k: Fixed, k: int) -> KeyData:
+        """The full-size pixels key ``k``'s block solves on: all of them, or the ``M`` nearest the thresholds.
 
         A hinge pixel on the right side of its threshold by more than the margin has residual 0 and a
         zero Jacobian row: it costs the solve time and tells it nothing. Above ``WORKING_SET_MIN``
-        pixels, a full-size stage therefore solves on the ``K = bucket(N / 4)`` pixels with the
+        pixels, a full-size stage therefore solves on the ``M = bucket(N / 4)`` pixels with the
         smallest signed distance ``d`` to their tone's band (wrong pixels first, then those nearest a
         threshold), ``d = y (S − τ_s)`` with ``y = −1`` painted shadow, ``+1`` lit (and the highlight
-        band's side with three tones). Near an answer 3–18 % of the pixels have ``d < 0.1``
-        (measured on model cases at 256²), so the quarter nearest covers every pixel a stage can flip.
-        Weights are scaled by ``√(K / N)`` so the cost is the full problem's, pixel for pixel; every
-        stage's result is still judged on all pixels (``_wrong_raw``).
+        band's side with three tones). Near an answer 3–18 % of the pixels have ``d < 0.1`` (measured
+        on model cases at 256²), so the quarter nearest covers every pixel a stage can flip. Weights are
+        scaled by ``√(M / N)`` so the cost is the full problem's, pixel for pixel; every stage's result
+        is still judged on all pixels.
         """
-        data = self.data[-1]
-        pick = self.working_set_pixels(raw, fixed)
+        data = _key_slice(self.data[-1], k)
+        pick = self.working_set_pixels(raw_k, fixed_k, k)
         if pick is None:
             return data
-        take = lambda a: a[pick]  # noqa: E731
+        take = lambda a: a[:, pick]  # noqa: E731
         return data._replace(
             p=take(data.p), n=take(data.n), label=take(data.label), base=take(data.base),
-            weight=take(data.weight) * np.float32(math.sqrt(len(pick) / self.n_full)),
+            weight=take(data.weight) * np.float32(math.sqrt(len(pick) / self.n_full[k])),
         )
 
-    @property
-    def uses_working_set(self) -> bool:
-        """Whether full-size stages solve on a working set (more than ``WORKING_SET_MIN`` pixels)."""
-        return self.n_full > WORKING_SET_MIN
+    def uses_working_set(self, k: int) -> bool:
+        """Whether key ``k``'s full-size stages solve on a working set (more than ``WORKING_SET_MIN`` pixels)."""
+        return self.n_full[k] > WORKING_SET_MIN
 
-    def working_set_pixels(self, raw: np.ndarray, fixed: Fixed) -> np.ndarray | None:
-        """Indices (sorted) of the full-size pixels of the working set; ``None``: use them all."""
-        if not self.uses_working_set:
+    def working_set_pixels(self, raw_k: np.ndarray, fixed_k: Fixed, k: int) -> np.ndarray | None:
+        """Indices (sorted) of key ``k``'s full-size pixels in its working set; ``None``: use them all."""
+        if not self.uses_working_set(k):
             return None
-        n = self.n_full
-        k = _bucket(n // 4)  # < n: bucket(m) ≤ 1.5 m for m ≥ 1024
-        s = hard_field(raw, fixed, self.data[-1], self.free, self.tau_h is not None)[:n]
-        pick = np.argpartition(self.band_distance(s), k - 1)[:k]
+        n = self.n_full[k]
+        m = _bucket(n // 4)  # < n: bucket(m) ≤ 1.5 m for m ≥ 1024
+        s = hard_field(raw_k, fixed_k, _key_slice(self.data[-1], k), self.free, self.tau_h is not None)[0, :n]
+        pick = np.argpartition(self.band_distance(k, s), m - 1)[:m]
         pick.sort()
         return pick
 
-    def band_distance(self, s: np.ndarray) -> np.ndarray:
-        """Signed distance of each full-size pixel's field to its painted tone's band (< 0: wrong)."""
-        label = self.levels[-1].label
+    def band_distance(self, k: int, s: np.ndarray) -> np.ndarray:
+        """Signed distance of each of key ``k``'s full-size pixels to its painted tone's band (< 0: wrong)."""
+        label = self.levels[k][-1].label
         d = np.where(label == SHADOW, self.tau_s - s, s - self.tau_s)
         if self.tau_h is not None:
             d = np.where(label == LIT, np.minimum(d, self.tau_h - s), d)
             d = np.where(label == HIGHLIGHT, s - self.tau_h, d)
         return d
 
-    def _run(self, raw: np.ndarray, fixed: Fixed, st: Stage, level: int) -> StageResult:
-        """One stage; at full size on a working set re-chosen every ``WORKING_SET_STEPS`` LM steps."""
-        if level < len(self.data) - 1 or not self.uses_working_set:
-            return run_stage(raw, fixed, self.data[level], st, self.free, self.tau_s, self.tau_h)
+    def _run(self, raw_k: np.ndarray, fixed_k: Fixed, k: int, coupling: Coupling, st: Stage, level: int) -> StageResult:
+        """One stage of key ``k``'s block; at full size on a working set re-chosen every ``WORKING_SET_STEPS`` steps."""
+        if level < self.n_levels - 1 or not self.uses_working_set(k):
+            return run_stage(raw_k, fixed_k, _key_slice(self.data[level], k), coupling, st, self.free, self.tau_s, self.tau_h)
         rounds = max(1, math.ceil(st.max_steps / WORKING_SET_STEPS))
         part = dataclasses.replace(st, max_steps=WORKING_SET_STEPS)
         steps, secs = 0, 0.0
         for _ in range(rounds):
-            res = run_stage(raw, fixed, self._working_set(raw, fixed), part, self.free, self.tau_s, self.tau_h)
+            res = run_stage(raw_k, fixed_k, self._working_set(raw_k, fixed_k, k), coupling, part, self.free, self.tau_s, self.tau_h)
             steps, secs = steps + res.steps, secs + res.seconds
             if not np.isfinite(res.cost):
                 break
-            raw = res.raw
+            raw_k = res.raw
             if res.converged:
                 break
-        return StageResult(raw, res.converged, steps, res.cost, secs)
+        return StageResult(raw_k, res.converged, steps, res.cost, secs)
 
-    def solve(self, rows: list[dict[str, Any]], stages: Sequence[Stage], record: KeyRecord) -> list[dict[str, Any]]:
-        """Run the stages from ``rows``; return the best parameters seen at full size.
+    def solve(self, rows: Rows, anchors: Sequence[np.ndarray], stages: Sequence[Stage]) -> Rows:
+        """Run the stages from ``rows``; return the best rig seen at full size.
 
-        "Best" is the fewest wrong pixels of the hard model: a soft, wide-margin
-        stage can move a good start away from the answer, and it is not kept then.
+        Each stage sweeps the keys in order, solving one key's numbers with its neighbours' held
+        (their latest values: Gauss-Seidel). "Best" is the fewest wrong pixels of the hard model (mean
+        over keys): a soft, wide-margin stage can move a good start away from the answer, and it is not
+        kept then.
         """
-        if not rows:
+        if not anchors:
             return rows
-        fixed, raw, e = self._fixed(rows)
-        best_raw, best_wrong = raw, self._wrong_raw(raw, fixed)
+        fixed, raw, e = self._fixed(rows, anchors)
+        raw = np.array(raw)
+        best_raw, best = raw.copy(), self._score_raw(raw, fixed)
         for st in stages:
-            level = min(st.level, len(self.data) - 1)
-            res = self._run(raw, fixed, st, level)
-            raw = res.raw
-            record.iterations += res.steps
-            record.converged = record.converged and res.converged
-            wrong = self._wrong_raw(raw, fixed)
-            if wrong < best_wrong:
-                best_raw, best_wrong = raw, wrong
-            info = {"key": self.key.name, "level": level, "edits": e, "margin": st.margin, "steps": res.steps,
-                    "cost": res.cost, "wrong_px": wrong, "seconds": round(res.seconds, 3)}
-            record.stages.append(info)
+            level = min(st.level, self.n_levels - 1)
+            steps, secs, cost, ok = 0, 0.0, 0.0, True
+            for k in range(self.K):
+                res = self._run(raw[k : k + 1], self._block(fixed, k), k, self._coupling(raw, k), st, level)
+                raw[k] = res.raw[0]
+                steps, secs, ok = steps + res.steps, secs + res.seconds, ok and res.converged
+                cost += res.cost if np.isfinite(res.cost) else 0.0
+            self.iterations += steps
+            self.converged = self.converged and ok
+            score = self._score_raw(raw, fixed)
+            if score < best:
+                best_raw, best = raw.copy(), score
+            info = {"key": "rig", "level": level, "edits": e, "margin": st.margin, "steps": steps,
+                    "cost": cost, "wrong_px": int(round(score * float(np.mean(self.n_full)))),
+                    "wrong_fraction": round(score, 6), "seconds": round(secs, 3)}
+            self.stages.append(info)
             if self.progress:
                 self.progress({"event": "stage", **info})
         return self._rows(best_raw, fixed, e)
 
 
-def _solve_warm(ks: _KeySolver, rows: list[dict[str, Any]], settings: FitSettings, rec: KeyRecord) -> list[dict[str, Any]]:
-    """A key warm-started from a solved neighbour: the firm stages alone, and the whole schedule; the better.
+def _key_slice(data: KeyData, k: int) -> KeyData:
+    """Key ``k``'s pixels with a leading axis of 1 (padded to the stack's bucket)."""
+    return KeyData(*(x[k : k + 1] for x in data))
 
-    From a neighbour's answer the soft, wide first stages can pull a good start apart (and not always
-    back) or free it from the neighbour's local minimum: neither wins every time (quality sweep at
-    128²: firm stages alone raised the multi-key cases 0.959–0.986 → 0.980–0.995 and dropped one to
-    0.898), so both run and the fewer wrong pixels at full size win.
-    """
-    firm = ks.solve(rows, settings.schedule[WARM_FIRST_STAGE:], rec)
-    whole = ks.solve(rows, settings.schedule, rec)
-    return firm if ks.wrong_fraction(firm) <= ks.wrong_fraction(whole) else whole
+
+def _select(rows: Rows, keep: Sequence[int]) -> Rows:
+    return [[r[j] for j in keep] for r in rows]
+
+
+def _add(rows: Rows, new: Rows) -> Rows:
+    return [a + b for a, b in zip(rows, new)]
+
+
+def _direction(p: np.ndarray, pivot: np.ndarray) -> np.ndarray:
+    v = np.asarray(p, np.float64) - pivot
+    return v / max(float(np.linalg.norm(v)), 1e-12)
 
 
 def _unwrap_rotation(rot: float, ref: float) -> float:
@@ -440,17 +555,44 @@ def _unwrap_rotation(rot: float, ref: float) -> float:
     return rot + 360.0 * round((ref - rot) / 360.0)
 
 
-def _solve_order(lights: Sequence[np.ndarray]) -> list[tuple[int, int | None]]:
-    """(key, warm-start key) pairs: key 0 first, then the unsolved key nearest to any solved one."""
-    order: list[tuple[int, int | None]] = [(0, None)]
-    solved = {0}
-    while len(solved) < len(lights):
-        best = max(
-            ((float(lights[i] @ lights[j]), i, j) for i in range(len(lights)) if i not in solved for j in solved),
-        )
-        order.append((best[1], best[2]))
-        solved.add(best[1])
-    return order
+def _unwrap_rows(rows: Rows, lights: Sequence[np.ndarray]) -> Rows:
+    """Rotations unwrapped key to key along the blend's neighbour pairs (breadth first from key 0)."""
+    out = [[dict(r) for r in rk] for rk in rows]
+    if len(rows) < 2:
+        return out
+    pairs = neighbour_pairs(np.asarray(lights))
+    seen, queue = {0}, [0]
+    while queue:
+        k = queue.pop(0)
+        for a, b in pairs:
+            for here, there in ((a, b), (b, a)):
+                if here == k and there not in seen:
+                    for r_new, r_ref in zip(out[there], out[k]):
+                        r_new["rotation"] = _unwrap_rotation(float(r_new["rotation"]), float(r_ref["rotation"]))
+                    seen.add(there)
+                    queue.append(there)
+    return out
+
+
+MERGE_ANGLE_DEG = 12.0
+"""Two edits of one sign whose locators are within this angle (from the pivot) at every key are tried as one."""
+
+
+def _similar_pairs(rows: Rows, pivot: np.ndarray) -> list[tuple[int, int]]:
+    """Pairs ``(keep, drop)`` of same-sign edits whose locators stay within ``MERGE_ANGLE_DEG`` at every key;
+    the weaker (smaller Σ |gain| · size²) is the one to drop."""
+    e = len(rows[0])
+    cos_max = math.cos(math.radians(MERGE_ANGLE_DEG))
+    out = []
+    for i in range(e):
+        for j in range(i + 1, e):
+            if any(np.sign(rk[i]["gain"]) != np.sign(rk[j]["gain"]) for rk in rows):
+                continue
+            if all(_direction(rk[i]["position"], pivot) @ _direction(rk[j]["position"], pivot) >= cos_max for rk in rows):
+                wi = sum(abs(rk[i]["gain"]) * rk[i]["size"] ** 2 for rk in rows)
+                wj = sum(abs(rk[j]["gain"]) * rk[j]["size"] ** 2 for rk in rows)
+                out.append((i, j) if wi >= wj else (j, i))
+    return out
 
 
 def fit_rig(
@@ -464,7 +606,7 @@ def fit_rig(
     name: str | None = None,
     progress: Progress | None = None,
 ) -> FitOutcome:
-    """Solve for the edits whose toon shading under each key's light reproduces its paintings.
+    """Solve for the rig whose toon shading under each key's light reproduces its paintings.
 
     **Arguments:**
 
@@ -476,137 +618,103 @@ def fit_rig(
       instead of seeding; its edits marked ``locked`` keep their values.
     - ``progress``: called with a dict per event (``"key"``, ``"stage"``).
 
-    **Returns:** a ``FitOutcome`` with the hard-model ``Rig`` and per-key records.
+    **Returns:** a ``FitOutcome`` with the hard-model ``Rig`` (MODEL.md version 2, linear blend)
+    and per-key records.
     """
     if not keys:
         raise ShadingRigError("nothing to fit: the job has no keyframes")
     enable_compilation_cache()
+    t0 = time.perf_counter()
     lights = [np.asarray(k.light, np.float64) for k in keys]
+    if len(lights) > 1:
+        from shadingrig.rigs._blend import blend_plan
+
+        try:
+            blend_plan(np.asarray(lights))
+        except ValueError as e:
+            raise ShadingRigError(f"the keyframes' lights cannot make one rig: {e}") from None
     cache: dict = {}
     locked_edits = [e for e in (init.edits if init else ()) if e.locked]
     free_init = [e for e in (init.edits if init else ()) if not e.locked]
-    max_new_total = max(0, settings.max_edits - len(free_init) - len(locked_edits))
 
-    def locked_at(light: np.ndarray) -> list[dict[str, np.ndarray]]:
-        if not locked_edits:
-            return []
-        rp = rig_params(init.replace(edits=tuple(locked_edits), drive="light"), light)  # type: ignore[union-attr]
-        return [{k: rp[k][i] for k in rp} for i in range(len(locked_edits))]
+    def at_lights(edits: Sequence[Edit]) -> list[dict[str, np.ndarray]]:
+        out = []
+        for L in lights:
+            rp = rig_params(init.replace(edits=tuple(edits), drive="light", interpolation="linear"), L)  # type: ignore[union-attr]
+            out.append({k: rp[k] for k in rp})
+        return out
 
-    names: list[str] = [e.name for e in free_init]
-    solved: dict[int, list[dict[str, Any]]] = {}
-    records: dict[int, KeyRecord] = {}
-    solvers: dict[int, _KeySolver] = {}
+    locked = [[{k: v[i] for k, v in rp.items()} for i in range(len(locked_edits))] for rp in at_lights(locked_edits)] \
+        if locked_edits else [[] for _ in keys]
+    if progress:
+        progress({"event": "key", "key": "rig", "index": 0, "of": 1, "warm_start": None, "keys": [k.name for k in keys]})
+    rs = _RigSolver(mesh, keys, toon, up, settings, locked, cache, progress)
+    budget = settings.max_edits - len(locked_edits)
 
-    for ki, warm in _solve_order(lights):
-        key = keys[ki]
-        t0 = time.perf_counter()
-        rec = KeyRecord(name=key.name, light=lights[ki], warm_start=None if warm is None else keys[warm].name)
-        if progress:
-            progress({"event": "key", "key": key.name, "index": ki, "of": len(keys), "warm_start": rec.warm_start})
-        ks = _KeySolver(mesh, key, toon, up, settings, locked_at(lights[ki]), cache, progress)
-        solvers[ki] = ks
-        if init is not None and free_init:
-            # the given rig at this key's light; edits added since get the nearest solved key's values
-            rp = rig_params(init.replace(edits=tuple(free_init), drive="light"), lights[ki])
-            rows = _rows_from_params(rp, len(free_init))
-            if warm is not None:
-                rows += [dict(r) for r in solved[warm][len(free_init):]]
-        elif warm is not None:
-            rows = [dict(r) for r in solved[warm]]
-        else:
-            rows = []
-        if not rows:
-            new = ks.seeds(rows, max_new_total)
-            rows = new
-            names += _new_names(names + [e.name for e in locked_edits], len(new))
-            for other in solved.values():
-                other += [dict(r, gain=0.0) for r in new]
-        if warm is None:
-            rows = ks.solve(rows, settings.schedule, rec)
-        else:
-            rows = _solve_warm(ks, rows, settings, rec)
-        for _ in range(settings.reseed_rounds):
-            room = settings.max_edits - len(locked_edits) - len(rows)
-            if room <= 0 or ks.wrong_fraction(rows) < 0.002:
-                break
-            new = ks.seeds(rows, min(room, 2))
-            if not new:
-                break
-            before = ks.wrong_fraction(rows)
-            trial = ks.solve(rows + new, settings.schedule[-3:], rec)
-            if ks.wrong_fraction(trial) >= before:
-                break
-            names += _new_names(names + [e.name for e in locked_edits], len(new))
-            for other in solved.values():
-                other += [dict(r, gain=0.0) for r in new]
-            rows = trial
-        if warm is not None:
-            for r, rw in zip(rows, solved[warm]):
-                r["rotation"] = _unwrap_rotation(float(r["rotation"]), float(rw["rotation"]))
-        solved[ki] = rows
-        rec.seconds = time.perf_counter() - t0
-        records[ki] = rec
+    if free_init:
+        rows = [_rows_from_params(rp, len(free_init)) for rp in at_lights(free_init)]
+        anchors = [_direction(np.mean([rk[i]["position"] for rk in rows], axis=0), rs.pivot) for i in range(len(free_init))]
+        for i in range(len(free_init)):  # one sign per edit: the sign where it is strongest
+            g = np.asarray([rk[i]["gain"] for rk in rows])
+            sign = 1.0 if g[np.argmax(np.abs(g))] >= 0 else -1.0
+            for rk in rows:
+                rk[i]["gain"] = sign * max(abs(rk[i]["gain"]), 0.02) if rk[i]["gain"] * sign > 0 else sign * 0.02
+        names = [e.name for e in free_init]
+    else:
+        rows, anchors = rs.seeds([[] for _ in keys], [], budget)
+        names = _new_names([e.name for e in locked_edits], len(anchors))
+    rows = rs.solve(rows, anchors, settings.schedule)
+
+    for _ in range(settings.reseed_rounds):
+        room = budget - len(anchors)
+        before = rs.score(rows, anchors)
+        if room <= 0 or before < 0.002:
+            break
+        new_rows, new_anchors = rs.seeds(rows, anchors, min(room, 2))
+        if not new_anchors:
+            break
+        trial = rs.solve(_add(rows, new_rows), anchors + new_anchors, settings.schedule[-3:])
+        if rs.score(trial, anchors + new_anchors) >= before:
+            break
+        names += _new_names(names + [e.name for e in locked_edits], len(new_anchors))
+        rows, anchors = trial, anchors + new_anchors
+
+    # merge edits that do the same thing: drop the weaker of a similar pair, re-solve, keep if no worse
+    tried: set[tuple[str, str]] = set()
+    for _ in range(3):
+        cands = [(i, j) for i, j in _similar_pairs(rows, rs.pivot) if (names[i], names[j]) not in tried]
+        if not cands or len(anchors) <= 1:
+            break
+        i, j = cands[0]
+        tried.add((names[i], names[j]))
+        keep = [x for x in range(len(anchors)) if x != j]
+        before = rs.score(rows, anchors)
+        trial = rs.solve(_select(rows, keep), [anchors[x] for x in keep], settings.schedule[-1:])
+        if rs.score(trial, [anchors[x] for x in keep]) <= before + 0.0005:
+            rows, anchors, names = trial, [anchors[x] for x in keep], [names[x] for x in keep]
 
     # prune edits that do nothing at any key
-    keep = list(range(len(names)))
-    for i in reversed(range(len(names))):
+    keep = list(range(len(anchors)))
+    for i in reversed(range(len(anchors))):
         if len(keep) <= 1:
             break
         trial_keep = [j for j in keep if j != i]
-        harmless = True
-        for ki, ks in solvers.items():
-            base_rows = [solved[ki][j] for j in keep]
-            trial_rows = [solved[ki][j] for j in trial_keep]
-            diff = np.mean(
-                _hard_labels(ks.field_full(base_rows), ks.tau_s, ks.tau_h)
-                != _hard_labels(ks.field_full(trial_rows), ks.tau_s, ks.tau_h)
-            )
-            if diff > settings.prune_fraction:
-                harmless = False
-                break
-        if harmless:
+        base = rs.fields(_select(rows, keep), [anchors[j] for j in keep])
+        trial = rs.fields(_select(rows, trial_keep), [anchors[j] for j in trial_keep])
+        diff = [np.mean(_hard_labels(a, rs.tau_s, rs.tau_h) != _hard_labels(b, rs.tau_s, rs.tau_h)) for a, b in zip(base, trial)]
+        if max(diff) <= settings.prune_fraction:
             keep = trial_keep
-    rig = _build_rig(mesh, keys, toon, up, names, solved, keep, locked_edits, name,
-                     init.kappa if init is not None else None)
+    rows = _unwrap_rows(_select(rows, keep), lights)
+    names = [names[j] for j in keep]
+    rig = _build_rig(mesh, keys, toon, up, names, rows, locked_edits, name)
+    seconds = time.perf_counter() - t0
+    records = tuple(
+        KeyRecord(name=k.name, light=L, iterations=rs.iterations, seconds=seconds / len(keys), converged=rs.converged,
+                  stages=list(rs.stages))
+        for k, L in zip(keys, lights)
+    )
     full = {p.name: cache[(p.name, 1)] for k in keys for p in k.paintings if (p.name, 1) in cache}
-    return FitOutcome(rig=rig, records=tuple(records[i] for i in range(len(keys))), gbuffers=full)
-
-
-BOUNDS: dict[str, tuple[float, float]] = {
-    "gain": (-4.0, 4.0),
-    "size": (1e-4, 1.0),
-    "bend": (-1.0, 1.0),
-    "bulge": (-1.0, 1.0),
-    "anisotropy": (0.0, 0.98),
-    "sharpness": (0.0, 1.0),
-    "radius": (1e-9, np.inf),
-    "normal_smoothing": (0.0, 1.0),
-}
-
-
-def reproduce_at_keys(rows: list[dict[str, Any]], lights: np.ndarray, kappa: float) -> list[dict[str, Any]]:
-    """Key values whose blend reproduces ``rows`` (the values fitted at each key) at every key's light.
-
-    With ``W_kj = w_j(L_k)`` (MODEL.md's weights, ``W_kk ≥ 0.99``), the rig at
-    ``L_k`` evaluates ``Σ_j W_kj P_j``; solving ``W P = P_fit`` makes that the
-    fitted ``P_fit(L_k)`` exactly, instead of a 1 % blend of the neighbours.
-    Values are then clipped into MODEL.md's ranges.
-    """
-    from shadingrig.rigs import key_weights
-
-    if len(rows) <= 1:
-        return [dict(r) for r in rows]
-    w = key_weights(lights, lights, kappa)
-    out = [dict(r) for r in rows]
-    for name in PARAM_NAMES:
-        vals = np.asarray([np.asarray(r[name], np.float64) for r in rows])
-        solved = np.linalg.solve(w, vals.reshape(len(rows), -1)).reshape(vals.shape)
-        if name in BOUNDS:
-            solved = np.clip(solved, *BOUNDS[name])
-        for k in range(len(rows)):
-            out[k][name] = solved[k] if name == "position" else float(solved[k])
-    return out
+    return FitOutcome(rig=rig, records=records, gbuffers=full)
 
 
 def _new_names(taken: Sequence[str], count: int) -> list[str]:
@@ -621,34 +729,14 @@ def _new_names(taken: Sequence[str], count: int) -> list[str]:
     return out
 
 
-def _distinct_lights(lights: Sequence[np.ndarray], eps: float = 1e-6) -> np.ndarray:
-    out: list[np.ndarray] = []
-    for L in lights:
-        if all(np.linalg.norm(L - o) >= eps for o in out):
-            out.append(np.asarray(L, np.float64))
-    return np.asarray(out).reshape(-1, 3)
-
-
-def rig_kappa(key_lights: Sequence[np.ndarray], locked_edits: Sequence[Edit], init_kappa: float | None) -> float:
-    """MODEL.md's κ for the output rig: the smallest for which every key of every edit (the job's keys and
-    the locked edits' own) dominates at its own light; never below the given rig's κ when a locked edit
-    has several keys, so that the locked edit blends as it did in the given rig."""
-    lights = list(key_lights) + [np.asarray(k.light, np.float64) for e in locked_edits for k in e.keys]
-    kappa = kappa_for_keys(_distinct_lights(lights))
-    if init_kappa is not None and any(len(e.keys) > 1 for e in locked_edits):
-        kappa = max(kappa, float(init_kappa))
-    return kappa
-
-
-def _build_rig(mesh, keys, toon, up, names, solved, keep, locked_edits, name, init_kappa=None) -> Rig:
+def _build_rig(mesh, keys, toon, up, names, rows: Rows, locked_edits, name) -> Rig:
+    """The output rig: the fitted values stored as they are at every key (the linear blend plays them there)."""
     lights = [np.asarray(k.light, np.float64) for k in keys]
-    kappa = rig_kappa(lights, locked_edits, init_kappa)
-    per_edit = {j: reproduce_at_keys([solved[ki][j] for ki in range(len(keys))], np.asarray(lights), kappa) for j in keep}
     edits = []
-    for j in keep:
+    for j, edit_name in enumerate(names):
         ks = []
         for ki, key in enumerate(keys):
-            r = per_edit[j][ki]
+            r = rows[ki][j]
             ks.append(
                 Key(
                     light=tuple(float(x) for x in lights[ki]),
@@ -665,7 +753,7 @@ def _build_rig(mesh, keys, toon, up, names, solved, keep, locked_edits, name, in
                     frame=key.frame,
                 )
             )
-        edits.append(Edit(name=names[j], keys=tuple(ks)))
+        edits.append(Edit(name=edit_name, keys=tuple(ks)))
     return Rig(
         edits=tuple(locked_edits) + tuple(edits),
         pivot=tuple(float(x) for x in mesh.centre),
@@ -673,6 +761,6 @@ def _build_rig(mesh, keys, toon, up, names, solved, keep, locked_edits, name, in
         mesh_sha256=getattr(mesh, "sha256", None),
         up=up,  # type: ignore[arg-type]
         toon=toon,
-        kappa=kappa,
+        interpolation="linear",
         name=name,
     )

@@ -20,6 +20,15 @@ shading) and re-seeds later ones (disagreement with the current fit):
      ``σ = q₉₀ √λ / (0.8 π)``;
    - gain: the sign of the region (+ needs light) times the field's distance
      to the threshold over the region (90th percentile) plus 0.25, in [0.3, 3.5].
+
+Across keys (``group_regions``): the regions of every key are matched, so
+that one painted shape seeds one edit carried through the keys where it is
+painted. Two regions of different keys match when they need the same sign,
+and their directions from the pivot (centroid) are within ``MATCH_ANGLE_DEG``;
+pairs are joined nearest first, a group holding at most one region per key.
+A group's edit is seeded from its region at each of its keys; at the other
+keys it starts as the nearest key's seed with a faint gain of its own sign
+(``FADE_GAIN``): an edit that exists at some keys fades with the light there.
 """
 
 from __future__ import annotations
@@ -174,3 +183,85 @@ def seed_edits(
         return []
     regs = regions(views, tau_s, tau_h, min_pixels)[:max_new]
     return [seed_edit(r, np.asarray(pivot, np.float64), diagonal, up) for r in regs]
+
+
+MATCH_ANGLE_DEG = 35.0
+"""Regions of two keys whose centroids are within this angle from the pivot (and of one sign) are one shape."""
+FADE_GAIN = 0.05
+"""The starting gain magnitude of an edit at the keys where its shape is not painted."""
+
+
+def _region_direction(r: Region, pivot: np.ndarray) -> np.ndarray:
+    u = r.points.mean(axis=0) - pivot
+    if np.linalg.norm(u) < 1e-9:
+        u = r.normals.mean(axis=0)
+    n = float(np.linalg.norm(u))
+    return u / n if n > 1e-12 else np.array([0.0, 1.0, 0.0])
+
+
+def group_regions(
+    per_key: Sequence[Sequence[Region]], lights: Sequence[np.ndarray], pivot: np.ndarray
+) -> list[dict[int, Region]]:
+    """Regions of every key grouped into painted shapes (see the module docstring), largest total area first.
+
+    **Arguments:** ``per_key[k]``: key ``k``'s regions; ``lights``: the keys' unit lights; ``pivot``: the rig pivot.
+    **Returns:** per group, ``{key index: region}``.
+    """
+    pivot = np.asarray(pivot, np.float64)
+    items = [(k, r) for k, regs in enumerate(per_key) for r in regs]
+    dirs = [_region_direction(r, pivot) for _, r in items]
+    parent = list(range(len(items)))
+    keys_of = [{k} for k, _ in items]
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    cos_max = math.cos(math.radians(MATCH_ANGLE_DEG))
+    cands = []
+    for i in range(len(items)):
+        for j in range(i + 1, len(items)):
+            (ki, ri), (kj, rj) = items[i], items[j]
+            if ki == kj or ri.sign != rj.sign or ri.threshold != rj.threshold:
+                continue
+            c = float(dirs[i] @ dirs[j])
+            if c >= cos_max:
+                cands.append((-c, -min(ri.area, rj.area), i, j))
+    for _, _, i, j in sorted(cands):
+        a, b = find(i), find(j)
+        if a != b and not (keys_of[a] & keys_of[b]):
+            parent[b] = a
+            keys_of[a] |= keys_of[b]
+    groups: dict[int, dict[int, Region]] = {}
+    for i, (k, r) in enumerate(items):
+        groups.setdefault(find(i), {})[k] = r
+    out = list(groups.values())
+    out.sort(key=lambda g: -sum(r.area for r in g.values()))
+    return out
+
+
+def seed_group(
+    group: dict[int, Region], lights: Sequence[np.ndarray], pivot: np.ndarray, diagonal: float, up: str
+) -> tuple[list[dict[str, float | np.ndarray]], np.ndarray]:
+    """One edit for a group of matched regions: its parameters at every key, and its anchor direction.
+
+    **Returns:** ``(rows, anchor)``: ``rows[k]`` the edit at key ``k`` (``seed_edit`` of its region there;
+    elsewhere the nearest seeded key's values with gain ``± FADE_GAIN``), ``anchor`` the unit mean of the
+    seeded locators' directions from the pivot.
+    """
+    pivot = np.asarray(pivot, np.float64)
+    seeded = {k: seed_edit(r, pivot, diagonal, up) for k, r in group.items()}
+    dirs = [np.asarray(v["position"]) - pivot for v in seeded.values()]
+    anchor = np.mean([d / np.linalg.norm(d) for d in dirs], axis=0)
+    anchor = anchor / max(float(np.linalg.norm(anchor)), 1e-12)
+    sign = 1.0 if next(iter(group.values())).sign > 0 else -1.0
+    rows = []
+    for k, L in enumerate(lights):
+        if k in seeded:
+            rows.append(seeded[k])
+            continue
+        near = max(seeded, key=lambda j: float(np.asarray(lights[j]) @ np.asarray(L)))
+        rows.append(dict(seeded[near], gain=sign * FADE_GAIN))
+    return rows, anchor

@@ -4,8 +4,19 @@ The solver works on an unconstrained array ``raw (E, P)``: one row per edit,
 one column per *free* raw number (``position`` takes three). Each raw number
 maps to MODEL.md's parameter through a smooth bijection onto its range::
 
-    position = c + D · raw              (c: mesh centre, D: bounding-box diagonal)
-    gain     = 4 tanh(raw)              ∈ (−4, 4)
+    position = p_o + (R(u) + D h) u,    u = normalize(u_e + a t_e + b t'_e),
+               h = h_min + (h_max − h_min) σ(raw_h)        (raw = (a, b, raw_h))
+    gain     = s_e · G_max σ(raw)       ∈ s_e · (0, G_max)
+
+Positions are the edit's direction from the pivot ``p_o`` (two tangent numbers
+about the edit's *anchor* direction ``u_e``, with ``t_e``, ``t'_e`` completing
+its frame; the anchor is shared by every key of the edit, so its keys' numbers
+compare) and its height ``h`` above the mesh's outer radius ``R(u)`` in
+bounding-box diagonals (``fit._shell``: the locator stays in a shell just
+outside the surface it pushes). The gain's sign ``s_e`` is the edit's own
+(the sign of its starting gain): an edit never flips from light to shadow, it
+fades. Every other parameter::
+
     size     = s_min + (1 − s_min) σ(raw)   ∈ (s_min, 1)
     rotation = raw · 180/π              (degrees; raw in radians)
     bend, bulge = tanh(raw)             ∈ (−1, 1)
@@ -28,6 +39,8 @@ from jaxtyping import Array, Float
 from shadingrig.render._model import EditParams
 from shadingrig.rigs import KEY_PARAMS
 
+from ._shell import SHELL_MAX, SHELL_MIN, Shell, outer_radius, outer_radius_np
+
 SIZE_MIN = 0.01
 """The smallest size the fitter reaches (π/100 rad); MODEL.md allows (0, 1]."""
 
@@ -35,6 +48,9 @@ PARAM_NAMES: tuple[str, ...] = KEY_PARAMS
 """Every fittable parameter of an edit (MODEL.md's table less ``pivot``)."""
 
 DEFAULT_FREE: tuple[str, ...] = ("position", "gain", "size", "rotation", "bend", "bulge", "anisotropy", "sharpness")
+
+GAIN_MAX = 3.0
+"""The largest gain magnitude the fitter reaches (MODEL.md allows 4: a readable rig needs less)."""
 
 _EPS = 1e-6
 
@@ -53,10 +69,51 @@ def check_free(free: Sequence[str]) -> tuple[str, ...]:
 
 
 class Scale(NamedTuple):
-    """The mesh's scale for the position and radius maps."""
+    """The mesh's scale for the position and radius maps: pivot, diagonal, outer-radius shell."""
 
     centre: Float[Array, "3"]
     diagonal: Float[Array, ""]
+    shell: Shell
+
+
+def anchor_frames(directions: Float[np.ndarray, "E 3"]) -> Float[np.ndarray, "E 3 3"]:
+    """Per edit the rows ``(u_e, t_e, t'_e)``: its unit anchor direction and two tangents (NumPy)."""
+    u = np.asarray(directions, np.float64).reshape(-1, 3)
+    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+    out = np.zeros((len(u), 3, 3))
+    for i, ui in enumerate(u):
+        a = np.zeros(3)
+        a[int(np.argmin(np.abs(ui)))] = 1.0
+        t1 = np.cross(a, ui)
+        t1 /= np.linalg.norm(t1)
+        out[i] = (ui, t1, np.cross(ui, t1))
+    return out
+
+
+def position_from_raw(raw: Float[Array, "3"], anchor: Float[Array, "3 3"], scale: Scale) -> Float[Array, "3"]:
+    """The locator of raw ``(a, b, raw_h)`` about the edit's anchor frame (JAX)."""
+    v = anchor[0] + raw[0] * anchor[1] + raw[1] * anchor[2]
+    u = v / jnp.sqrt(jnp.sum(v * v))
+    h = SHELL_MIN + (SHELL_MAX - SHELL_MIN) / (1.0 + jnp.exp(-raw[2]))
+    return scale.centre + (outer_radius(scale.shell, u) + scale.diagonal * h) * u
+
+
+def position_to_raw(p: Float[np.ndarray, "*E 3"], anchor: Float[np.ndarray, "*E 3 3"], scale: Scale) -> Float[np.ndarray, "*E 3"]:
+    """Raw ``(a, b, raw_h)`` of locators (NumPy; directions more than ~87° from the anchor, and heights
+    outside the shell, are clipped to the nearest representable value)."""
+    p = np.asarray(p, np.float64)
+    anchor = np.asarray(anchor, np.float64)
+    rel = p - np.asarray(scale.centre, np.float64)
+    r = np.linalg.norm(rel, axis=-1)
+    u = rel / np.maximum(r, 1e-12)[..., None]
+    cu = np.maximum(np.sum(u * anchor[..., 0, :], axis=-1), 0.05)
+    a = np.sum(u * anchor[..., 1, :], axis=-1) / cu
+    b = np.sum(u * anchor[..., 2, :], axis=-1) / cu
+    v = anchor[..., 0, :] + a[..., None] * anchor[..., 1, :] + b[..., None] * anchor[..., 2, :]
+    u = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    h = (r - outer_radius_np(scale.shell, u)) / float(scale.diagonal)
+    raw_h = _logit((h - SHELL_MIN) / (SHELL_MAX - SHELL_MIN))
+    return np.stack([a, b, raw_h], axis=-1)
 
 
 def _logit(x):
@@ -64,14 +121,19 @@ def _logit(x):
     return np.log(x) - np.log1p(-x)
 
 
-def to_raw(name: str, value: np.ndarray, scale: Scale) -> np.ndarray:
-    """The raw numbers of ``value`` (NumPy, for initial values; clipped into the open range)."""
+def to_raw(name: str, value: np.ndarray, scale: Scale, anchor: np.ndarray | None = None) -> np.ndarray:
+    """The raw numbers of ``value`` (NumPy, for initial values; clipped into the open range).
+
+    ``position`` needs the edits' ``anchor`` frames; ``gain`` maps its magnitude (the sign is the edit's).
+    """
     v = np.asarray(value, dtype=np.float64)
-    c, d = np.asarray(scale.centre, np.float64), float(scale.diagonal)
+    d = float(scale.diagonal)
     if name == "position":
-        return (v - c) / d
+        if anchor is None:
+            raise ValueError("position needs the edits' anchor frames")
+        return position_to_raw(v, anchor, scale)
     if name == "gain":
-        return np.arctanh(np.clip(v / 4.0, -1 + 1e-4, 1 - 1e-4))
+        return _logit(np.clip(np.abs(v) / GAIN_MAX, 1e-4, 1 - 1e-4))
     if name == "size":
         return _logit((v - SIZE_MIN) / (1.0 - SIZE_MIN))
     if name == "rotation":
@@ -88,11 +150,12 @@ def to_raw(name: str, value: np.ndarray, scale: Scale) -> np.ndarray:
 
 
 def from_raw(name: str, raw: Float[Array, "*E"], scale: Scale) -> Float[Array, "*E"]:
-    """MODEL.md's value of parameter ``name`` from its raw numbers (JAX, differentiable)."""
-    if name == "position":
-        return scale.centre + scale.diagonal * raw
+    """MODEL.md's value of a scalar parameter ``name`` from its raw number (JAX, differentiable).
+
+    ``gain`` gives the magnitude; ``unpack_one`` applies the edit's sign (``position``: ``position_from_raw``).
+    """
     if name == "gain":
-        return 4.0 * jnp.tanh(raw)
+        return GAIN_MAX / (1.0 + jnp.exp(-raw))
     if name == "size":
         return SIZE_MIN + (1.0 - SIZE_MIN) * (1.0 / (1.0 + jnp.exp(-raw)))
     if name == "rotation":
@@ -108,34 +171,43 @@ def from_raw(name: str, raw: Float[Array, "*E"], scale: Scale) -> Float[Array, "
     raise KeyError(name)
 
 
-def pack(params: dict[str, np.ndarray], free: Sequence[str], scale: Scale) -> np.ndarray:
+def pack(params: dict[str, np.ndarray], free: Sequence[str], scale: Scale, anchor: np.ndarray | None = None) -> np.ndarray:
     """Raw array ``(E, P)`` of the free parameters of stacked edit parameters (NumPy)."""
     cols = []
     for name in free:
-        r = to_raw(name, params[name], scale)
+        r = to_raw(name, params[name], scale, anchor)
         cols.append(r.reshape(r.shape[0], width(name)))
     return np.concatenate(cols, axis=1) if cols else np.zeros((len(params["gain"]), 0))
 
 
 def unpack_one(
-    raw: Float[Array, " P"], fixed: EditParams, free: Sequence[str], scale: Scale
+    raw: Float[Array, " P"], fixed: EditParams, anchor: Float[Array, "3 3"], free: Sequence[str], scale: Scale
 ) -> EditParams:
-    """One edit's ``EditParams`` from its raw row and its fixed values."""
+    """One edit's ``EditParams`` from its raw row, its fixed values and its anchor frame.
+
+    The gain's sign is the sign of ``fixed.gain`` (the edit's start; 0 counts as +).
+    """
     values = fixed._asdict()
     i = 0
     for name in free:
         w = width(name)
         r = raw[i : i + w] if w > 1 else raw[i]
-        values[name] = from_raw(name, r, scale)
+        if name == "position":
+            values[name] = position_from_raw(r, anchor, scale)
+        elif name == "gain":
+            values[name] = jnp.where(fixed.gain < 0, -1.0, 1.0) * from_raw(name, r, scale)
+        else:
+            values[name] = from_raw(name, r, scale)
         i += w
     return EditParams(**values)
 
 
-def unpack(raw: Float[Array, "E P"], fixed: EditParams, free: Sequence[str], scale: Scale) -> EditParams:
+def unpack(raw: Float[Array, "E P"], fixed: EditParams, anchor: Float[Array, "E 3 3"], free: Sequence[str],
+           scale: Scale) -> EditParams:
     """Stacked ``EditParams`` from the raw array (JAX)."""
     import jax
 
-    return jax.vmap(unpack_one, in_axes=(0, 0, None, None))(raw, fixed, tuple(free), scale)
+    return jax.vmap(unpack_one, in_axes=(0, 0, 0, None, None))(raw, fixed, anchor, tuple(free), scale)
 
 
 def params_to_numpy(p: EditParams) -> dict[str, np.ndarray]:

@@ -1,27 +1,50 @@
-"""The least-squares residual of one key, and its Jacobian formed edit by edit.
+"""The least-squares residual of a whole rig (every key at once), and its Jacobian formed edit by edit.
 
-Field (MODEL.md): ``S = D₀ + Σ_i a_i B_i(θ_i)`` with ``D₀`` the base term
-plus every locked edit (constant during the solve) and ``a_i ∈ {0, 1}``
-marking the active rows of a padded edit stack.
+The unknowns are the rig's stored keys: ``raw (K, E, P)``, key ``k``'s row
+for edit ``i`` being the raw numbers of its parameters there (``fit._params``).
+MODEL.md version 2's blend is exact at every key (``w_k(L_k) = 1``), so the
+rig *as it plays* at key ``k``'s light is key ``k``'s stored values: what is
+scored at each painting is what the DCC shows there.
 
-Residual: a squared hinge on the field itself (ARCHITECTURE.md measured it
-against a sigmoid residual). With ``y = +1`` where the painting is lit and
-``−1`` where it is shadow, and a margin ``m`` annealed towards 0::
+Field at key ``k`` (MODEL.md): ``S_k = D₀ₖ + Σ_i a_i B_i(θ_ki)`` with ``D₀ₖ``
+the base term plus every locked edit (constant during the solve) and
+``a_i ∈ {0, 1}`` marking the active rows of a padded edit stack.
 
-    r_A = w · relu(m − y (S − τ_s))
+Residual, three parts:
 
-and, with a highlight band, ``r_B = w · relu(m − (τ_h − S))`` for lit pixels
-and ``w · relu(m − (S − τ_h))`` for highlight pixels. ``w`` is the pixel's
-care weight divided by ``sqrt(N)`` so costs compare across pyramid levels.
-A small ridge ``sqrt(reg) (θ − θ₀)`` keeps directions the painting does not
-determine where they started.
+- per key a squared hinge on the field (ARCHITECTURE.md measured it against
+  a sigmoid residual). With ``y = +1`` where the painting is lit and ``−1``
+  where it is shadow, and a margin ``m`` annealed towards 0::
 
-Jacobian: edit ``i``'s raw parameters touch only ``B_i``, so
-``∂S/∂θ_i = a_i ∂B_i/∂θ_i`` is formed by ``vmap`` over edits of ``jacfwd``
-of one edit's push (P × N forward evaluations per edit), and handed to JAX
-through a ``custom_jvp``: ``jax.linearize`` (Optimistix's ``jac="fwd"``)
-then sees a linear map ``dθ ↦ Σ_i J_i dθ_i`` instead of differentiating
-the whole sum E times.
+      r_A = w · relu(m − y (S − τ_s))
+
+  and, with a highlight band, ``r_B = w · relu(m − (τ_h − S))`` for lit pixels
+  and ``w · relu(m − (S − τ_h))`` for highlight pixels. ``w`` is the pixel's
+  care weight divided by ``sqrt(N_k)`` so costs compare across keys and levels;
+- a small ridge ``sqrt(reg) (θ − θ₀)`` that keeps directions no painting
+  determines where they started;
+- the coupling of neighbouring keys: for each pair ``(k, l)`` that MODEL.md's
+  blend joins, ``sqrt(μ / Ω_kl) (f(θ_ki) − f(θ_li))`` per edit, with ``Ω_kl``
+  the angle between the two lights (radians: closer keys are held closer) and
+  ``f`` the parameters in the units of a typical change between two keys
+  (``COUPLING_UNITS``). It is a discrete ``∫ |dθ/dL|² dL``: an edit changes as
+  little as it can from key to key and stays the same edit, its rotation
+  unwrapped. ``μ`` (``Anneal.couple``) is annealed with the margin.
+
+The rig's cost is minimised block by block (``fit._fit``): key ``k``'s numbers
+are solved with its neighbours' held, so a coupling row here is
+``f(θ_ki) − t_q`` with the target ``t_q = f(θ_li)`` given (``Coupling.target``).
+Each block is one key's problem, the size the fitter was built for, plus a
+few coupling rows; a sweep over the keys is one Gauss-Seidel pass of the
+coupled least-squares problem.
+
+Jacobian: at key ``k`` edit ``i``'s raw parameters touch only ``B_ki``, so
+``∂S_k/∂θ_ki = a_i ∂B_i/∂θ_ki`` is formed by ``vmap`` over keys and edits of
+``jacfwd`` of one edit's push (P × N forward evaluations per edit and key),
+and handed to JAX through a ``custom_jvp``: ``jax.linearize`` (Optimistix's
+``jac="fwd"``) then sees a block-diagonal linear map instead of
+differentiating the whole sum E times. The coupling rows are a few hundred
+scalars and go through plain autodiff.
 """
 
 from __future__ import annotations
@@ -34,35 +57,62 @@ from jaxtyping import Array, Bool, Float, Int
 
 from shadingrig.render._model import EditParams, edit_push
 
-from ._params import Scale, unpack_one
+from ._params import GAIN_MAX, Scale, unpack_one, width
+from ._shell import SHELL_MAX, SHELL_MIN
 
 SHADOW, LIT, HIGHLIGHT = 0, 1, 2
 
+COUPLING_UNITS: dict[str, tuple[float, ...]] = {
+    "position": (0.15, 0.15, 0.05),
+    "gain": (0.5,),
+    "size": (0.05,),
+    "rotation": (0.35,),
+    "bend": (0.2,),
+    "bulge": (0.2,),
+    "anisotropy": (0.2,),
+    "sharpness": (0.2,),
+    "radius": (0.2,),
+    "normal_smoothing": (0.2,),
+}
+"""What counts as one unit of change between two keys: the locator's direction 0.15 rad (≈ 9°, the
+two tangent numbers) and height 0.05 diagonals, gain 0.5, size 0.05 (π rad), rotation 0.35 rad
+(20°), the warps, anisotropy, sharpness and normal smoothing 0.2, radius 0.2 in log units."""
+
 
 class KeyData(NamedTuple):
-    """The pixels of one key (all its paintings), padded to a bucket size.
+    """The pixels of every key (all its paintings), padded to one bucket size: leading axis ``K``.
 
     ``label``: 0 shadow, 1 lit, 2 highlight (anything for padding);
     ``weight``: care weight, 0 for pixels not cared for and padding.
     """
 
-    p: Float[Array, "N 3"]
-    n: Float[Array, "N 3"]
-    label: Int[Array, " N"]
-    weight: Float[Array, " N"]
-    base: Float[Array, " N"]
-    light: Float[Array, "3"]
-    up: Float[Array, "3"]
-    forward: Float[Array, "3"]
+    p: Float[Array, "K N 3"]
+    n: Float[Array, "K N 3"]
+    label: Int[Array, "K N"]
+    weight: Float[Array, "K N"]
+    base: Float[Array, "K N"]
+    light: Float[Array, "K 3"]
+    up: Float[Array, "K 3"]
+    forward: Float[Array, "K 3"]
 
 
 class Fixed(NamedTuple):
-    """What the solve does not move: fixed parameters, the active mask, the scale, the start."""
+    """What the solve does not move: per-key fixed parameters, active rows, anchors, scale, start."""
 
-    params: EditParams
+    params: EditParams  # leading axes (K, E)
     active: Float[Array, " E"]
+    anchor: Float[Array, "E 3 3"]
     scale: Scale
-    raw0: Float[Array, "E P"]
+    raw0: Float[Array, "K E P"]
+
+
+class Coupling(NamedTuple):
+    """Coupling rows: key ``a_q`` of the solve held towards features ``target_q`` with weight ``1 / Ω_q``
+    (radians⁻¹; 0 for padding rows)."""
+
+    a: Int[Array, " Q"]
+    target: Float[Array, "Q E P"]
+    weight: Float[Array, " Q"]
 
 
 class Anneal(NamedTuple):
@@ -73,88 +123,147 @@ class Anneal(NamedTuple):
     reg: Float[Array, ""]
     tau_s: Float[Array, ""]
     tau_h: Float[Array, ""]
+    couple: Float[Array, ""]
 
 
-def _one_push(raw_i, fixed_i, data: KeyData, free, scale, softness):
-    e = unpack_one(raw_i, fixed_i, free, scale)
-    return edit_push(e, data.p, data.n, data.light, data.up, data.forward, softness)
+def _key(data: KeyData, k) -> KeyData:
+    return KeyData(*(x[k] for x in data))
 
 
-def _edit_jacobian(raw_i, fixed_i, data: KeyData, free, scale, softness) -> Float[Array, "N P"]:
-    """``∂B_i/∂θ_i`` of one edit's push at every pixel (``P`` forward passes)."""
-    return jax.jacfwd(lambda r: _one_push(r, fixed_i, data, free, scale, softness))(raw_i)
+def _one_push(raw_i, fixed_i, anchor_i, data_k: KeyData, free, scale, softness):
+    e = unpack_one(raw_i, fixed_i, anchor_i, free, scale)
+    return edit_push(e, data_k.p, data_k.n, data_k.light, data_k.up, data_k.forward, softness)
 
 
-def _pixel_weight(data: KeyData) -> Float[Array, " N"]:
-    """The residual's pixel weight: care weight / √N, N the cared-for pixels (costs compare across levels)."""
-    n_real = jnp.maximum(jnp.sum(data.weight > 0), 1)
-    return data.weight / jnp.sqrt(n_real.astype(data.weight.dtype))
+def _edit_jacobian(raw_i, fixed_i, anchor_i, data_k: KeyData, free, scale, softness) -> Float[Array, "N P"]:
+    """``∂B_i/∂θ_i`` of one edit's push at every pixel of one key (``P`` forward passes)."""
+    return jax.jacfwd(lambda r: _one_push(r, fixed_i, anchor_i, data_k, free, scale, softness))(raw_i)
+
+
+def _pixel_weight(data_k: KeyData) -> Float[Array, " N"]:
+    """The residual's pixel weight: care weight / √N, N the cared-for pixels (costs compare across keys, levels)."""
+    n_real = jnp.maximum(jnp.sum(data_k.weight > 0), 1)
+    return data_k.weight / jnp.sqrt(n_real.astype(data_k.weight.dtype))
 
 
 def make_pushes_sum(free: tuple[str, ...]):
-    """``(raw, fixed, data, softness) ↦ Σ_i a_i B_i`` with the edit-by-edit Jacobian as its JVP."""
+    """``(raw_k, params_k, active, anchor, scale, data_k, softness) ↦ Σ_i a_i B_i`` at one key,
+    with the edit-by-edit Jacobian as its JVP."""
 
     @jax.custom_jvp
-    def pushes_sum(raw, fixed: Fixed, data: KeyData, softness):
-        b = jax.vmap(_one_push, in_axes=(0, 0, None, None, None, None))(raw, fixed.params, data, free, fixed.scale, softness)
-        return jnp.sum(b * fixed.active[:, None], axis=0)
+    def pushes_sum(raw, params, active, anchor, scale, data, softness):
+        b = jax.vmap(_one_push, in_axes=(0, 0, 0, None, None, None, None))(raw, params, anchor, data, free, scale, softness)
+        return jnp.sum(b * active[:, None], axis=0)
 
     @pushes_sum.defjvp
     def _jvp(primals, tangents):
-        raw, fixed, data, softness = primals
+        raw, params, active, anchor, scale, data, softness = primals
         draw = tangents[0]
 
-        def one(raw_i, fixed_i):
-            return (_one_push(raw_i, fixed_i, data, free, fixed.scale, softness),
-                    _edit_jacobian(raw_i, fixed_i, data, free, fixed.scale, softness))
+        def one(raw_i, fixed_i, anchor_i):
+            return (_one_push(raw_i, fixed_i, anchor_i, data, free, scale, softness),
+                    _edit_jacobian(raw_i, fixed_i, anchor_i, data, free, scale, softness))
 
-        b, jac = jax.vmap(one)(raw, fixed.params)  # (E, N), (E, N, P)
-        a = fixed.active
-        out = jnp.sum(b * a[:, None], axis=0)
-        tan = jnp.einsum("enp,ep->n", jac * a[:, None, None], draw)
+        b, jac = jax.vmap(one)(raw, params, anchor)  # (E, N), (E, N, P)
+        out = jnp.sum(b * active[:, None], axis=0)
+        tan = jnp.einsum("enp,ep->n", jac * active[:, None, None], draw)
         return out, tan
 
     return pushes_sum
 
 
-def column_norms(raw: Float[Array, "E P"], fixed: Fixed, data: KeyData, softness, free: tuple[str, ...]) -> Float[Array, "E P"]:
-    """``‖w ⊙ ∂S/∂θ_ij‖₂`` per edit and raw parameter: how strongly each raw number moves the field.
+def column_norms(raw: Float[Array, "K E P"], fixed: Fixed, data: KeyData, softness, free: tuple[str, ...]) -> Float[Array, "K E P"]:
+    """``‖w ⊙ ∂S_k/∂θ_kij‖₂`` per key, edit and raw parameter: how strongly each raw number moves its field.
 
     ``w`` is the residual's pixel weight (care weight / √N). The solver divides each raw number
     by its norm (``fit._solve``), so that LM's damping ``λ I`` acts on numbers of like influence
     (Marquardt's scaling, fixed within a stage).
     """
-    jac = jax.vmap(lambda r, f: _edit_jacobian(r, f, data, free, fixed.scale, softness))(raw, fixed.params)  # (E, N, P)
-    w = _pixel_weight(data)
-    return jnp.sqrt(jnp.einsum("enp,n->ep", jac * jac, w * w)) * fixed.active[:, None]
+
+    def per_key(raw_k, params_k, data_k):
+        jac = jax.vmap(lambda r, f, a: _edit_jacobian(r, f, a, data_k, free, fixed.scale, softness))(raw_k, params_k, fixed.anchor)
+        w = _pixel_weight(data_k)
+        return jnp.sqrt(jnp.einsum("enp,n->ep", jac * jac, w * w)) * fixed.active[:, None]
+
+    return jax.vmap(per_key)(raw, fixed.params, data)
 
 
-def residual(raw: Float[Array, "E P"], fixed: Fixed, data: KeyData, anneal: Anneal, pushes_sum, three_tones: bool):
-    """The residual vector of one key (see the module docstring)."""
-    s = data.base + pushes_sum(raw, fixed, data, anneal.mask_softness)
+def coupling_features(raw: Float[Array, "... P"], free: tuple[str, ...]) -> Float[Array, "... P"]:
+    """Each raw number as the parameter it sets, in ``COUPLING_UNITS`` (the coupling compares these).
+
+    The locator's tangent numbers are kept (≈ radians about the anchor); its height, the gain's
+    magnitude, size, the warps, anisotropy, sharpness and normal smoothing are taken to their values;
+    rotation (radians) and radius (log) are their raw numbers.
+    """
+    cols, i = [], 0
+    sig = jax.nn.sigmoid
+    for name in free:
+        w = width(name)
+        r = raw[..., i : i + w]
+        units = jnp.asarray(COUPLING_UNITS[name], raw.dtype)
+        if name == "position":
+            v = jnp.concatenate([r[..., :2], (SHELL_MIN + (SHELL_MAX - SHELL_MIN) * sig(r[..., 2:3]))], axis=-1)
+        elif name in ("gain", "size", "anisotropy", "sharpness", "normal_smoothing"):
+            v = sig(r)
+        elif name in ("bend", "bulge"):
+            v = jnp.tanh(r)
+        else:
+            v = r
+        if name == "gain":
+            v = v * GAIN_MAX  # the magnitude in gain units
+        elif name == "anisotropy":
+            v = v * 0.98
+        cols.append(v / units)
+        i += w
+    return jnp.concatenate(cols, axis=-1)
+
+
+def coupling_residual(raw: Float[Array, "K E P"], active: Float[Array, " E"], coupling: Coupling, couple,
+                      free: tuple[str, ...]) -> Float[Array, " QEP"]:
+    """``sqrt(μ w_q) (f(θ_a) − t_q)`` for every coupling row ``q`` and active edit."""
+    f = coupling_features(raw, free)  # (K, E, P)
+    diff = f[coupling.a] - coupling.target  # (Q, E, P)
+    scale = jnp.sqrt(couple * coupling.weight)[:, None, None] * active[None, :, None]
+    return (scale * diff).reshape(-1)
+
+
+def key_residual(raw_k, params_k, raw0_k, data_k: KeyData, fixed: Fixed, anneal: Anneal, pushes_sum, three_tones: bool):
+    """The hinge and ridge residual of one key (see the module docstring)."""
+    s = data_k.base + pushes_sum(raw_k, params_k, fixed.active, fixed.anchor, fixed.scale, data_k, anneal.mask_softness)
     m = anneal.margin
-    y = jnp.where(data.label == SHADOW, -1.0, 1.0)
-    w = _pixel_weight(data)
-    r_a = jnp.where(data.label == HIGHLIGHT, 0.0, w * jax.nn.relu(m - y * (s - anneal.tau_s)))
+    y = jnp.where(data_k.label == SHADOW, -1.0, 1.0)
+    w = _pixel_weight(data_k)
+    r_a = jnp.where(data_k.label == HIGHLIGHT, 0.0, w * jax.nn.relu(m - y * (s - anneal.tau_s)))
     parts = [r_a]
     if three_tones:
         r_b = jnp.where(
-            data.label == LIT,
+            data_k.label == LIT,
             w * jax.nn.relu(m - (anneal.tau_h - s)),
-            jnp.where(data.label == HIGHLIGHT, w * jax.nn.relu(m - (s - anneal.tau_h)), 0.0),
+            jnp.where(data_k.label == HIGHLIGHT, w * jax.nn.relu(m - (s - anneal.tau_h)), 0.0),
         )
         parts.append(r_b)
-    ridge = jnp.sqrt(anneal.reg) * (raw - fixed.raw0) * fixed.active[:, None]
+    ridge = jnp.sqrt(anneal.reg) * (raw_k - raw0_k) * fixed.active[:, None]
     parts.append(ridge.reshape(-1))
     return jnp.concatenate(parts)
 
 
-def field_of(raw, fixed: Fixed, data: KeyData, pushes_sum, softness=0.0) -> Float[Array, " N"]:
-    """The field ``S`` of the current parameters at the key's pixels."""
-    return data.base + pushes_sum(raw, fixed, data, softness)
+def residual(raw: Float[Array, "K E P"], fixed: Fixed, data: KeyData, anneal: Anneal, coupling: Coupling, pushes_sum,
+             three_tones: bool, free: tuple[str, ...]):
+    """The residual vector of the rig: every key's hinge and ridge, then the coupling rows."""
+    per_key = jax.vmap(lambda r, p, r0, d: key_residual(r, p, r0, d, fixed, anneal, pushes_sum, three_tones))(
+        raw, fixed.params, fixed.raw0, data
+    )
+    return jnp.concatenate([per_key.reshape(-1), coupling_residual(raw, fixed.active, coupling, anneal.couple, free)])
 
 
-def hard_labels(s: Float[Array, " N"], tau_s: float, tau_h: float | None) -> Int[Array, " N"]:
+def field_of(raw, fixed: Fixed, data: KeyData, pushes_sum, softness=0.0) -> Float[Array, "K N"]:
+    """The field ``S_k`` of the current parameters at every key's pixels."""
+    return jax.vmap(
+        lambda r, p, d: d.base + pushes_sum(r, p, fixed.active, fixed.anchor, fixed.scale, d, softness)
+    )(raw, fixed.params, data)
+
+
+def hard_labels(s: Float[Array, "*K N"], tau_s: float, tau_h: float | None) -> Int[Array, "*K N"]:
     """Tones of the field (0 shadow, 1 lit, 2 highlight), without outline."""
     t = jnp.where(s <= tau_s, SHADOW, LIT)
     if tau_h is not None:
@@ -162,6 +271,6 @@ def hard_labels(s: Float[Array, " N"], tau_s: float, tau_h: float | None) -> Int
     return t
 
 
-def wrong(s, data: KeyData, tau_s, tau_h) -> Bool[Array, " N"]:
+def wrong(s, data: KeyData, tau_s, tau_h) -> Bool[Array, "K N"]:
     """Cared-for pixels whose hard tone differs from the painting."""
     return (hard_labels(s, tau_s, tau_h) != data.label) & (data.weight > 0)

@@ -1,13 +1,13 @@
-"""The solve of one key: Optimistix Levenberg-Marquardt over an annealing schedule.
+"""The solve of a rig: Optimistix Levenberg-Marquardt over an annealing schedule, every key at once.
 
 Each stage runs ``optimistix.least_squares`` with ``LevenbergMarquardt``
-(forward-mode Jacobian, formed edit by edit: ``fit._residual``; normal
-equations by Cholesky; variables scaled by their column norms) on one
-pyramid level, from the previous stage's answer. The stage's margin, mask
-softness and ridge are traced scalars, so a problem shape (pixel bucket,
-edit bucket, free parameters, tone count) compiles once and is reused by
-every stage, key and fit in the process; JAX's persistent compilation cache
-keeps it across processes.
+(forward-mode Jacobian, formed edit by edit and key by key:
+``fit._residual``; normal equations by Cholesky; variables scaled by their
+column norms) on one pyramid level, from the previous stage's answer. The
+stage's margin, mask softness, ridge and coupling are traced scalars, so a
+problem shape (key count, pixel bucket, edit bucket, neighbour pairs, free
+parameters, tone count) compiles once and is reused by every stage and fit
+in the process; JAX's persistent compilation cache keeps it across processes.
 """
 
 from __future__ import annotations
@@ -27,14 +27,20 @@ import optimistix as optx
 
 from shadingrig.render._model import EditParams
 
-from ._residual import Anneal, Fixed, KeyData, column_norms, field_of, make_pushes_sum, residual
+from ._residual import Anneal, Coupling, Fixed, KeyData, column_norms, field_of, make_pushes_sum, residual
+
+
+COUPLE = 0.05
+"""The coupling of neighbouring keys relative to the hinge (``Stage.couple``)."""
 
 
 @dataclass(frozen=True)
 class Stage:
-    """One annealing stage: pyramid level (index), margin, mask softness (rad), ridge, LM steps.
+    """One annealing stage: pyramid level (index), margin, mask softness (rad), ridge, LM steps, coupling.
 
     ``max_steps`` is static for Optimistix: each (level, value) pair compiles once, so keep one value per level.
+    The coupling of neighbouring keys is ``μ = couple · margin²``: it keeps its weight against the hinge,
+    whose cost scales with the margin squared.
     """
 
     level: int
@@ -42,6 +48,7 @@ class Stage:
     mask_softness: float
     reg: float = 1e-4
     max_steps: int = 100
+    couple: float = COUPLE
 
 
 DEFAULT_SCHEDULE: tuple[Stage, ...] = (
@@ -107,9 +114,9 @@ def lm_solver(verbose=None) -> optx.LevenbergMarquardt:
                                                                           high_constant=3.5, low_constant=0.25))
 
 
-def solve_scaled(solver, raw0, fixed: Fixed, data: KeyData, anneal: Anneal, free: tuple[str, ...], three_tones: bool,
-                 max_steps: int, pushes_sum=None):
-    """LM on the key's residual in scaled variables ``z = d ⊙ raw`` (traceable; ``jit`` it).
+def solve_scaled(solver, raw0, fixed: Fixed, data: KeyData, anneal: Anneal, coupling: Coupling, free: tuple[str, ...],
+                 three_tones: bool, max_steps: int, pushes_sum=None):
+    """LM on the rig's residual in scaled variables ``z = d ⊙ raw`` (traceable; ``jit`` it).
 
     ``d``: the raw numbers' column norms at the start (``column_norms``), floored at ``_SCALE_FLOOR``
     of the largest: LM's ``λ I`` damping then weighs every parameter by its influence on the field,
@@ -119,13 +126,13 @@ def solve_scaled(solver, raw0, fixed: Fixed, data: KeyData, anneal: Anneal, free
     pushes_sum = pushes_sum or make_pushes_sum(free)
 
     def fn(z, args):
-        fixed, data, anneal, d = args
-        return residual(z / d, fixed, data, anneal, pushes_sum, three_tones)
+        fixed, data, anneal, coupling, d = args
+        return residual(z / d, fixed, data, anneal, coupling, pushes_sum, three_tones, free)
 
     norms = column_norms(raw0, fixed, data, anneal.mask_softness, free)
     d = jnp.maximum(norms, _SCALE_FLOOR * jnp.max(norms))
-    d = jnp.where(fixed.active[:, None] > 0, d, 1.0)
-    args = (fixed, data, anneal, d)
+    d = jnp.where(fixed.active[None, :, None] > 0, d, 1.0)
+    args = (fixed, data, anneal, coupling, d)
     sol = optx.least_squares(fn, solver, raw0 * d, args=args, max_steps=max_steps, throw=False)
     r = fn(sol.value, args)
     return sol.value / d, sol, jnp.sum(r * r)
@@ -137,8 +144,8 @@ def _stage_fn(free: tuple[str, ...], three_tones: bool, max_steps: int):
     solver = lm_solver()
 
     @jax.jit
-    def run(raw0, fixed: Fixed, data: KeyData, anneal: Anneal):
-        raw, sol, cost = solve_scaled(solver, raw0, fixed, data, anneal, free, three_tones, max_steps, pushes_sum)
+    def run(raw0, fixed: Fixed, data: KeyData, anneal: Anneal, coupling: Coupling):
+        raw, sol, cost = solve_scaled(solver, raw0, fixed, data, anneal, coupling, free, three_tones, max_steps, pushes_sum)
         return raw, sol.result == optx.RESULTS.successful, sol.stats["num_steps"], cost
 
     @jax.jit
@@ -161,12 +168,13 @@ def run_stage(
     raw: np.ndarray,
     fixed: Fixed,
     data: KeyData,
+    coupling: Coupling,
     stage: Stage,
     free: tuple[str, ...],
     tau_s: float,
     tau_h: float | None,
 ) -> StageResult:
-    """One LM solve of one stage from ``raw``; returns the new raw array and solver stats."""
+    """One LM solve of one stage from ``raw (K, E, P)``; returns the new raw array and solver stats."""
     three = tau_h is not None
     run, _ = _stage_fn(free, three, stage.max_steps)
     dt = jnp.result_type(float)
@@ -176,9 +184,10 @@ def run_stage(
         reg=jnp.asarray(stage.reg, dt),
         tau_s=jnp.asarray(tau_s, dt),
         tau_h=jnp.asarray(0.0 if tau_h is None else tau_h, dt),
+        couple=jnp.asarray(stage.couple * stage.margin ** 2, dt),
     )
     t0 = time.perf_counter()
-    value, ok, steps, cost = run(jnp.asarray(raw, dt), fixed, data, anneal)
+    value, ok, steps, cost = run(jnp.asarray(raw, dt), fixed, data, anneal, coupling)
     value = np.asarray(value)
     secs = time.perf_counter() - t0
     if not np.all(np.isfinite(value)):
@@ -188,6 +197,6 @@ def run_stage(
 
 
 def hard_field(raw: np.ndarray, fixed: Fixed, data: KeyData, free: tuple[str, ...], three: bool) -> np.ndarray:
-    """The hard model's field at the key's pixels (mask softness 0)."""
+    """The hard model's field at every key's pixels ``(K, N)`` (mask softness 0)."""
     _, hf = _stage_fn(free, three, 1)
     return np.asarray(hf(jnp.asarray(raw, jnp.result_type(float)), fixed, data))

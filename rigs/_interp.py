@@ -1,25 +1,35 @@
 """Key interpolation over light direction (and over frame), MODEL.md "Edits under changing light".
 
-At light ``L`` an edit with keys ``(L_k, P_k)`` evaluates::
+Two rules, named by the rig's ``interpolation.kind``:
 
-    w_k(L) = exp(κ (L · L_k − 1)) / Σ_j exp(κ (L · L_j − 1))
-    P(L)   = Σ_k w_k(L) P_k
+- ``"linear"`` (rig format version 2, what the fitter writes): piecewise-linear
+  weights over a triangulation of the key lights (``rigs._blend``), exact at
+  every key and never outside the keys' range; locators blended about their
+  pivot (distance and direction apart, ``blend_positions``), every other
+  parameter as ``Σ_k w_k P_k``.
+- ``"spherical-gaussian"`` (version 1 files, played as before)::
 
-computed stably (the largest exponent is subtracted before ``exp``). A single
-key is used as it is. A rig whose ``drive`` is ``"frame"`` interpolates its
-keys linearly in frame instead (held constant before the first and after the
-last key).
+      w_k(L) = exp(κ (L · L_k − 1)) / Σ_j exp(κ (L · L_j − 1))
+      P(L)   = Σ_k w_k(L) P_k            (positions too, in Cartesian space)
+
+  computed stably (the largest exponent is subtracted before ``exp``).
+
+A single key is used as it is. A rig whose ``drive`` is ``"frame"``
+interpolates its keys linearly in frame instead (held constant before the
+first and after the last key).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 from jaxtyping import Float
 
+from ._blend import blend_plan, blend_positions, plan_weights
 from ._errors import ShadingRigError
-from ._rig import KEY_PARAMS, Edit, Key, Rig, stack_keys
+from ._rig import KEY_PARAMS, Edit, Key, Rig, Vec3, stack_keys
 
 DOMINANCE = 0.99
 """``w_k(L_k)`` that the fitter's κ guarantees at every key's own light."""
@@ -79,21 +89,54 @@ def kappa_for_keys(
     return float(hi)
 
 
-def blend_keys(keys: Sequence[Key], weights: Float[np.ndarray, "*batch K"]) -> dict[str, np.ndarray]:
-    """``Σ_k w_k P_k`` for every parameter: ``position (*batch, 3)``, scalars ``(*batch,)``."""
-    stacked = stack_keys(keys)
-    w = np.asarray(weights, dtype=np.float64)
-    return {name: np.tensordot(w, stacked[name], axes=([-1], [0])) for name in KEY_PARAMS}
+@lru_cache(maxsize=4096)
+def _plan(lights: tuple[Vec3, ...]) -> dict:
+    try:
+        return blend_plan(np.asarray(lights))
+    except ValueError as e:
+        raise ShadingRigError(str(e)) from None
 
 
-def edit_at_light(edit: Edit, light: Float[np.ndarray, "*batch 3"], kappa: float) -> dict[str, np.ndarray]:
-    """The edit's parameters at ``light`` (MODEL.md's blend; one key as it is)."""
+def linear_weights(key_lights: Float[np.ndarray, "K 3"], light: Float[np.ndarray, "*batch 3"]) -> Float[np.ndarray, "*batch K"]:
+    """MODEL.md version 2's piecewise-linear weights of the keys at ``light`` (``rigs._blend``)."""
+    lk = tuple(tuple(float(x) for x in row) for row in np.asarray(key_lights, dtype=np.float64).reshape(-1, 3))
+    return plan_weights(_plan(lk), light)
+
+
+def edit_weights(edit: Edit, light: Float[np.ndarray, "*batch 3"], interpolation: str = "linear",
+                 kappa: float = 10.0) -> Float[np.ndarray, "*batch K"]:
+    """The weights of the edit's keys at ``light`` under the rig's interpolation rule."""
     light = np.asarray(light, dtype=np.float64)
     if len(edit.keys) == 1:
-        w = np.ones(light.shape[:-1] + (1,))
-    else:
-        w = key_weights(np.asarray([k.light for k in edit.keys]), light, kappa)
-    return blend_keys(edit.keys, w)
+        return np.ones(light.shape[:-1] + (1,))
+    lights = np.asarray([k.light for k in edit.keys])
+    if interpolation == "linear":
+        return linear_weights(lights, light)
+    if interpolation == "spherical-gaussian":
+        return key_weights(lights, light, kappa)
+    raise ShadingRigError(f'unknown interpolation {interpolation!r}: use "linear" or "spherical-gaussian"')
+
+
+def blend_keys(keys: Sequence[Key], weights: Float[np.ndarray, "*batch K"],
+               pivot: Vec3 | None = None) -> dict[str, np.ndarray]:
+    """``Σ_k w_k P_k`` for every parameter: ``position (*batch, 3)``, scalars ``(*batch,)``.
+
+    With ``pivot``, positions are blended about it (``blend_positions``, version 2);
+    without, in Cartesian space (version 1).
+    """
+    stacked = stack_keys(keys)
+    w = np.asarray(weights, dtype=np.float64)
+    out = {name: np.tensordot(w, stacked[name], axes=([-1], [0])) for name in KEY_PARAMS}
+    if pivot is not None and len(keys) > 1:
+        out["position"] = blend_positions(stacked["position"], pivot, w)
+    return out
+
+
+def edit_at_light(edit: Edit, light: Float[np.ndarray, "*batch 3"], rig: Rig) -> dict[str, np.ndarray]:
+    """The edit's parameters at ``light`` under ``rig``'s interpolation (one key as it is)."""
+    w = edit_weights(edit, light, rig.interpolation, rig.kappa)
+    pivot = edit.pivot_or(rig.pivot) if rig.interpolation == "linear" else None
+    return blend_keys(edit.keys, w, pivot)
 
 
 def frame_weights(frames: Sequence[float], frame: float) -> np.ndarray:
@@ -136,7 +179,7 @@ def rig_params(rig: Rig, light: Float[np.ndarray, " 3"], frame: float | None = N
                 raise ShadingRigError('this rig is driven by frame: give a frame number to evaluate it')
             rows.append(edit_at_frame(e, frame))
         else:
-            rows.append(edit_at_light(e, np.asarray(light, dtype=np.float64), rig.kappa))
+            rows.append(edit_at_light(e, np.asarray(light, dtype=np.float64), rig))
     out = {name: np.asarray([r[name] for r in rows], dtype=np.float64).reshape((len(rows),) + ((3,) if name == "position" else ()))
            for name in KEY_PARAMS}
     out["pivot"] = np.asarray([e.pivot_or(rig.pivot) for e in rig.edits], dtype=np.float64).reshape(len(rows), 3)

@@ -1,4 +1,4 @@
-"""The rig data model: ``Rig``, ``Edit``, ``Key``, ``Toon`` (MODEL.md, version 1).
+"""The rig data model: ``Rig``, ``Edit``, ``Key``, ``Toon`` (MODEL.md, version 2).
 
 Everything is immutable. A ``Rig`` in memory is always *resolved*: every
 default of MODEL.md that needs the mesh (the rig pivot, each key's radius) has
@@ -25,8 +25,14 @@ from ._errors import RigError, ShadingRigError
 from ._lights import UP_AXES
 
 FORMAT = "shadingrig.rig"
-VERSION = 1
-SUPPORTED_VERSIONS = (1,)
+VERSION = 2
+SUPPORTED_VERSIONS = (1, 2)
+"""Version 2 (MODEL.md v2) adds the piecewise-linear key blend; version 1 files load with their
+spherical-Gaussian blend and play as before (saved again, they are written as version 2 files
+whose ``interpolation`` says ``"spherical-gaussian"``)."""
+
+INTERPOLATIONS: tuple[str, ...] = ("linear", "spherical-gaussian")
+"""The key-blend rules of MODEL.md: ``"linear"`` (version 2's default), ``"spherical-gaussian"`` (version 1's)."""
 
 Vec3 = tuple[float, float, float]
 Projection = Literal["pivot", "light"]
@@ -182,6 +188,7 @@ class Rig:
     toon: Toon = field(default_factory=Toon)
     kappa: float = 10.0
     drive: Drive = "light"
+    interpolation: Literal["linear", "spherical-gaussian"] = "linear"
     name: str | None = None
     fit: Mapping[str, Any] | None = None
 
@@ -220,7 +227,10 @@ class Rig:
                 "up": self.up,
                 "pivot": list(self.pivot),
                 "toon": self.toon.to_dict(),
-                "interpolation": {"kind": "spherical-gaussian", "sharpness": self.kappa},
+                "interpolation": (
+                    {"kind": "linear"} if self.interpolation == "linear"
+                    else {"kind": "spherical-gaussian", "sharpness": self.kappa}
+                ),
                 "drive": self.drive,
                 "edits": [e.to_dict() for e in self.edits],
             }

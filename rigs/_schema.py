@@ -19,6 +19,7 @@ from typing import Any
 import jsonschema
 import numpy as np
 
+from ._blend import blend_plan
 from ._errors import RigError, ShadingRigError
 from ._lights import normalize_light
 from ._rig import FORMAT, KEY_DEFAULTS, SUPPORTED_VERSIONS, Edit, Key, Rig, Toon, _unit3, _vec3
@@ -46,7 +47,7 @@ SAME_LIGHT_EPS = 1e-6
 
 @lru_cache(maxsize=1)
 def rig_schema() -> dict[str, Any]:
-    """The JSON Schema of rig files, version 1 (shipped as package data)."""
+    """The JSON Schema of rig files, versions 1 and 2 (shipped as package data)."""
     return json.loads(files("shadingrig.rigs").joinpath("schema/rig.schema.json").read_text(encoding="utf-8"))
 
 
@@ -167,6 +168,8 @@ def parse_rig(
     """
     check_header(data, source)
     problems = schema_problems(data) + _finite_problems(data, [])
+    if data.get("version") == 1 and (data.get("interpolation") or {}).get("kind") == "linear":
+        problems.append('interpolation.kind "linear" is a version 2 rule: set "version": 2, or use "spherical-gaussian"')
     if problems:
         raise RigError(source, problems)
 
@@ -239,6 +242,7 @@ def parse_rig(
         up=up,
         toon=toon,
         kappa=float(interp.get("sharpness", 10.0)),
+        interpolation=_interpolation_kind(data, interp),
         drive=drive,
         name=data.get("name"),
         fit=data.get("fit"),
@@ -247,6 +251,13 @@ def parse_rig(
     if problems:
         raise RigError(source, problems)
     return rig
+
+
+def _interpolation_kind(data: Mapping[str, Any], interp: Mapping[str, Any]) -> str:
+    """The key-blend rule: version 1 files have only the spherical-Gaussian one; version 2 defaults to linear."""
+    if data.get("version") == 1:
+        return "spherical-gaussian"
+    return str(interp.get("kind", "linear"))
 
 
 def model_problems(rig: Rig, diagonal: float | None = None) -> list[str]:
@@ -258,7 +269,8 @@ def model_problems(rig: Rig, diagonal: float | None = None) -> list[str]:
     - ``highlight_threshold ≤ shadow_threshold``;
     - two keys of one edit with the same light (within 1e-6), for ``drive: "light"``;
     - for ``drive: "frame"``, a key without a frame, or two keys of one edit on one frame;
-    - two edits with one name.
+    - two edits with one name;
+    - for the linear blend, key lights of one edit more than 150° from their mean direction.
     """
     out: list[str] = []
     t = rig.toon
@@ -289,6 +301,11 @@ def model_problems(rig: Rig, diagonal: float | None = None) -> list[str]:
                             f"edits[{i}].keys[{j}].light is the light of edits[{i}].keys[{jj}]: "
                             "keys that share a light must be one key"
                         )
+            if rig.interpolation == "linear" and len(e.keys) > 1 and not any("share a light" in o for o in out):
+                try:
+                    blend_plan(np.asarray([k.light for k in e.keys]))
+                except ValueError as err:
+                    out.append(f"edits[{i}].keys: {err}")
         else:
             frames = [k.frame for k in e.keys]
             for j, f in enumerate(frames):

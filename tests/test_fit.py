@@ -1,6 +1,6 @@
 """The fitter, from the library: bad input refused before any solve, keys that share a light,
-``--init`` rigs (locked and free edits), multi-key rigs (κ, rotations, the stored key blend)
-and the quality floors on synthetic cases.
+``--init`` rigs (locked and free edits), multi-key rigs (the linear blend, one sign per edit,
+rotations, the locator shell) and the quality floors on synthetic cases.
 
 Fits here are small (64² on the bundled meshes) so the default run stays short; the
 larger quality sweep is marked slow. Each problem shape compiles once per process, and
@@ -20,7 +20,8 @@ from PIL import Image
 import shadingrig.fit._run as run_module
 from shadingrig.examples import example_path
 from shadingrig.fit import run_job
-from shadingrig.fit._fit import fit_rig, reproduce_at_keys
+from shadingrig.fit._fit import fit_rig
+from shadingrig.fit._shell import SHELL_MAX, SHELL_MIN, make_shell, outer_radius_np
 from shadingrig.fit._synthetic import drawn_case, model_case, score
 from shadingrig.fit._targets import write_labels_png
 from shadingrig.render import Camera, gbuffer, load_mesh, render_tones
@@ -31,8 +32,6 @@ from shadingrig.rigs import (
     ShadingRigError,
     edit_at_light,
     kappa_for_keys,
-    key_weights,
-    self_weights,
 )
 
 MESH_PATH = example_path("meshes/suzanne.obj")
@@ -295,9 +294,10 @@ def test_init_keeps_locked_edits_bit_for_bit_and_starts_free_edits_from_the_give
     assert summary["keys"][0]["iou"] >= 0.99
 
 
-def test_locked_multi_key_edit_renders_in_the_output_as_in_the_given_rig(tmp_path, mesh, cameras, truth):
-    """A locked edit keyed at two lights is fitted around as the given rig evaluates it; the output rig,
-    whose κ is recomputed for the job's lights, must evaluate it the same way at the keyframe's light."""
+def test_locked_multi_key_edit_renders_in_the_output_as_the_fit_saw_it(tmp_path, mesh, cameras, truth):
+    """A locked edit keyed at two lights, from a version 1 (spherical-Gaussian) rig: the fit solves around it
+    as the output rig (linear blend) plays it, keeps its keys bit for bit, and at the keyframe's light (one of
+    its keys) the output plays that key exactly."""
     front, _ = cameras
     base = truth.edits[0]
     k0 = base.keys[0]
@@ -306,25 +306,21 @@ def test_locked_multi_key_edit_renders_in_the_output_as_in_the_given_rig(tmp_pat
                     position=tuple(float(x) for x in np.asarray(k0.position) + 0.05 * mesh.diagonal))
     lights = np.asarray([k0.light, k1.light])
     locked = base.replace(keys=(k0, k1), locked=True)
-    init = truth.replace(edits=(locked, truth.edits[1]), kappa=kappa_for_keys(lights))
-    assert init.kappa != pytest.approx(10.0, rel=0.05)  # the output of a one-key job has κ = 10
-    target = painting(init, mesh, front, LIGHT)
+    init = truth.replace(edits=(locked, truth.edits[1]), kappa=kappa_for_keys(lights), interpolation="spherical-gaussian")
+    target = painting(init.replace(interpolation="linear"), mesh, front, LIGHT)
     write_labels_png(tmp_path / "key0.png", target)
     job = write_job(tmp_path, [{"name": "key0", "light": list(LIGHT), "target": "key0.png"}], front)
     init_path = init.save(tmp_path / "init.json")
 
     summary = run_job(job, tmp_path / "out", init=init_path)
     out = Rig.load(tmp_path / "out" / "rig.json")
+    assert out.interpolation == "linear"
     assert out.edit(locked.name).keys == Rig.load(init_path).edit(locked.name).keys
-    # MODEL.md: every key of the rig (the locked edit's too) dominates at its own light
-    all_lights = np.unique(np.asarray([k.light for e in out.edits for k in e.keys]), axis=0)
-    assert np.min(self_weights(all_lights, out.kappa)) >= 0.99, (out.kappa, self_weights(all_lights, out.kappa))
-    # and the saved rig shades with the locked edit the fit was solved around
     assert summary["keys"][0]["iou"] >= 0.99, summary["keys"][0]
-    given = edit_at_light(init.edit(locked.name), LIGHT, init.kappa)
-    rendered = edit_at_light(out.edit(locked.name), LIGHT, out.kappa)
-    for name in given:
-        assert np.allclose(rendered[name], given[name], rtol=1e-9, atol=1e-12), (name, rendered[name], given[name])
+    rendered = edit_at_light(out.edit(locked.name), LIGHT, out)
+    for name in rendered:
+        want = np.asarray(getattr(k0, name), np.float64)
+        assert np.allclose(rendered[name], want, rtol=1e-9, atol=1e-12), (name, rendered[name], want)
 
 
 def test_init_edits_added_by_the_fit_get_names_of_their_own(tmp_path, mesh, cameras):
@@ -354,58 +350,27 @@ def test_init_edits_added_by_the_fit_get_names_of_their_own(tmp_path, mesh, came
 
 
 # -------------------------------------------------------------- multi-key rigs
-def test_reproduce_at_keys_blends_back_to_the_fitted_values():
-    rng = np.random.default_rng(7)
-    lights = np.asarray([unit(v) for v in ([1, 0.3, 0.2], [0.2, 1, 0.1], [-0.3, 0.4, 1])])
-    kappa = kappa_for_keys(lights)
-    rows = []
-    for k in range(3):
-        rows.append({"position": rng.normal(size=3), "gain": float(rng.uniform(-2, 2)), "size": float(rng.uniform(0.1, 0.3)),
-                     "rotation": float(rng.uniform(-170, 170)), "bend": float(rng.uniform(-0.5, 0.5)),
-                     "bulge": float(rng.uniform(-0.5, 0.5)), "anisotropy": float(rng.uniform(0.1, 0.8)),
-                     "sharpness": float(rng.uniform(0.1, 0.9)), "radius": float(rng.uniform(1, 3)),
-                     "normal_smoothing": float(rng.uniform(0.2, 0.8))})
-    stored = reproduce_at_keys(rows, lights, kappa)
-    assert len(stored) == 3
-    w = key_weights(lights, lights, kappa)  # row k: the weights at L_k
-    for name in rows[0]:
-        vals = np.asarray([np.asarray(r[name], np.float64) for r in stored])
-        fitted = np.asarray([np.asarray(r[name], np.float64) for r in rows])
-        assert np.allclose(np.tensordot(w, vals, axes=([1], [0])), fitted, rtol=1e-9, atol=1e-9), name
-        assert not np.allclose(vals, fitted)  # the stored keys are not the fitted values themselves
-    # and through a real rig's key blend
-    edit = Edit("e", tuple(Key(light=tuple(lights[k]), position=tuple(stored[k]["position"]),
-                               **{n: stored[k][n] for n in rows[0] if n != "position"}) for k in range(3)))
-    for k in range(3):
-        at = edit_at_light(edit, lights[k], kappa)
-        for name in rows[0]:
-            assert np.allclose(at[name], rows[k][name], rtol=1e-9, atol=1e-9), (k, name)
+def check_multi_key_rig(rig: Rig, lights: np.ndarray, mesh) -> None:
+    """What the fitter promises of a rig made from keys at ``lights`` (in order): MODEL.md version 2's
+    linear blend, one key per light, one gain sign per edit, rotations unwrapped between neighbouring keys,
+    locators in the shell just outside the mesh."""
+    from shadingrig.fit._sweep import neighbour_pairs
 
-
-def test_reproduce_at_keys_one_key_is_kept_and_values_stay_in_range():
-    row = {"position": np.array([0.1, 0.2, 0.3]), "gain": 1.5, "size": 0.2, "rotation": 400.0, "bend": 0.1, "bulge": 0.0,
-           "anisotropy": 0.3, "sharpness": 0.5, "radius": 2.0, "normal_smoothing": 0.5}
-    (one,) = reproduce_at_keys([row], np.asarray([[0.0, 1.0, 0.0]]), 10.0)
-    assert one["rotation"] == 400.0 and np.array_equal(one["position"], row["position"])
-    # two close keys with values at the ends of their ranges: the exact solve overshoots, the result is clipped
-    lights = np.asarray([unit([1, 0, 0.05]), unit([1, 0, -0.05])])
-    kappa = kappa_for_keys(lights)
-    rows = [dict(row, anisotropy=0.98, sharpness=1.0, size=1.0, gain=4.0),
-            dict(row, anisotropy=0.0, sharpness=0.0, size=0.05, gain=-4.0)]
-    for r in reproduce_at_keys(rows, lights, kappa):
-        assert 0.0 <= r["anisotropy"] <= 0.98 and 0.0 <= r["sharpness"] <= 1.0
-        assert 0.0 < r["size"] <= 1.0 and -4.0 <= r["gain"] <= 4.0
-
-
-def check_multi_key_rig(rig: Rig, lights: np.ndarray) -> None:
-    """MODEL.md's rules for a rig the fitter made from keys at ``lights`` (in order)."""
+    assert rig.interpolation == "linear"
     assert len({e.name for e in rig.edits}) == len(rig.edits)
+    shell = make_shell(mesh, np.asarray(rig.pivot))
+    pairs = neighbour_pairs(lights) if len(lights) > 1 else []
     for e in rig.edits:
         assert len(e.keys) == len(lights), e.name
         assert np.allclose([k.light for k in e.keys], lights, atol=1e-12), e.name
-    kappa = rig.kappa
-    assert np.min(self_weights(lights, kappa)) >= 0.99
-    assert np.min(self_weights(lights, 0.99 * kappa)) < 0.99  # the smallest such κ, within 1 %
+        signs = {np.sign(k.gain) for k in e.keys}
+        assert len(signs) == 1, (e.name, [k.gain for k in e.keys])
+        for a, b in pairs:
+            assert abs(e.keys[a].rotation - e.keys[b].rotation) <= 180.0, (e.name, a, b)
+        for k in e.keys:
+            rel = np.asarray(k.position) - np.asarray(rig.pivot)
+            h = (np.linalg.norm(rel) - float(outer_radius_np(shell, rel / np.linalg.norm(rel)))) / mesh.diagonal
+            assert SHELL_MIN - 1e-3 <= h <= SHELL_MAX + 1e-3, (e.name, h)
 
 
 # ------------------------------------------------------------------ quality
@@ -452,15 +417,7 @@ def test_multi_key_fits_follow_the_model(quick_model):
     multi = [(c, out) for c, out, _ in quick_model.values() if len(c.keys) >= 2]
     assert multi, "the quick set has no multi-key case"
     for case, out in multi:
-        lights = np.asarray([k.light for k in case.keys])
-        check_multi_key_rig(out.rig, lights)
-        # each next key is warm-started from the nearest solved light, rotations the short way round
-        for rec in out.records[1:]:
-            ref = next(i for i, k in enumerate(case.keys) if k.name == rec.warm_start)
-            me = next(i for i, k in enumerate(case.keys) if k.name == rec.name)
-            for e in out.rig.edits:
-                d = e.keys[me].rotation - e.keys[ref].rotation
-                assert abs(d) <= 180.0, (case.name, e.name, rec.name, rec.warm_start, d)
+        check_multi_key_rig(out.rig, np.asarray([k.light for k in case.keys]), case.mesh)
 
 
 @pytest.mark.slow
@@ -470,7 +427,7 @@ def test_quality_sweep_clears_the_floors():
         case = model_case(seed, size=SWEEP_SIZE)
         out, ious = fit_case(case)
         if len(case.keys) >= 2:
-            check_multi_key_rig(out.rig, np.asarray([k.light for k in case.keys]))
+            check_multi_key_rig(out.rig, np.asarray([k.light for k in case.keys]), case.mesh)
         model.append((case, out, ious))
     for seed in SWEEP_DRAWN:
         case = drawn_case(seed, size=SWEEP_SIZE)

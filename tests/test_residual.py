@@ -6,19 +6,25 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from shadingrig.fit._params import DEFAULT_FREE, Scale, pack, unpack_one
+from shadingrig.fit._params import DEFAULT_FREE, Scale, anchor_frames, pack, unpack_one
+from shadingrig.fit._shell import N_LAT, N_LON, Shell
 from shadingrig.fit._residual import KeyData
 from shadingrig.render import EditParams, edit_push
 
 
 def _jacobian(dtype, p, n, params):
     free = DEFAULT_FREE
-    scale = Scale(jnp.asarray([0.0, 0.0, 0.0], dtype), jnp.asarray(2.5, dtype))
+    # a shell of outer radius 1.2 + a little latitude dependence, so that R(u) has a derivative
+    table = 1.2 + 0.1 * np.sin(np.linspace(-1.5, 1.5, N_LAT))[:, None] * np.ones((1, N_LON))
+    shell = Shell(jnp.asarray(table, dtype), jnp.zeros(3, dtype), jnp.asarray(2.5, dtype))
+    scale = Scale(jnp.asarray([0.0, 0.0, 0.0], dtype), jnp.asarray(2.5, dtype), shell)
+    anchor_np = anchor_frames(np.asarray([[0.2, 0.3, 1.0]]))
     raw = jnp.asarray(pack({k: np.asarray([v]) if np.ndim(v) == 0 else np.asarray([v]) for k, v in params.items()},
-                           free, scale)[0], dtype)
+                           free, scale, anchor_np)[0], dtype)
+    anchor = jnp.asarray(anchor_np[0], dtype)
     fixed = EditParams(**{k: jnp.asarray(params[k], dtype) for k in EditParams._fields})
     args = [jnp.asarray(a, dtype) for a in (p, n, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])]
-    f = lambda r: edit_push(unpack_one(r, fixed, free, scale), *args, 0.3)
+    f = lambda r: edit_push(unpack_one(r, fixed, anchor, free, scale), *args, 0.3)
     return np.asarray(jax.jit(jax.jacfwd(f))(raw), dtype=np.float64)
 
 

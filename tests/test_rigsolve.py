@@ -1,0 +1,152 @@
+"""The rig solve's pieces: its Jacobian, the locator shell, one gain sign per edit, the coupling of
+neighbouring keys, and the matching of painted regions across keys."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from shadingrig.examples import example_path
+from shadingrig.fit import FitSettings
+from shadingrig.fit._fit import _key_slice, _neighbours, _RigSolver
+from shadingrig.fit._init import FADE_GAIN, Region, group_regions, seed_group
+from shadingrig.fit._params import DEFAULT_FREE, GAIN_MAX, Scale, anchor_frames, pack, position_to_raw, unpack
+from shadingrig.fit._residual import Anneal, make_pushes_sum, residual
+from shadingrig.fit._shell import SHELL_MAX, SHELL_MIN, make_shell, outer_radius_np
+from shadingrig.fit._synthetic import model_case
+from shadingrig.render import load_mesh
+from shadingrig.render._model import as_params
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    return load_mesh(example_path("meshes/suzanne.obj"))
+
+
+def _scale(mesh, dtype=jnp.float32):
+    shell = make_shell(mesh, mesh.centre)
+    return Scale(jnp.asarray(mesh.centre, dtype), jnp.asarray(mesh.diagonal, dtype),
+                 shell._replace(table=jnp.asarray(shell.table, dtype)))
+
+
+def test_the_shell_lies_outside_the_mesh_seen_from_the_pivot(mesh):
+    shell = make_shell(mesh, mesh.centre)
+    rel = mesh.vertices - mesh.centre
+    r = np.linalg.norm(rel, axis=1)
+    u = rel / r[:, None]
+    # R(u) is the outer radius: almost no vertex is farther out than it along its own direction
+    assert np.mean(r > outer_radius_np(shell, u) + 0.02 * mesh.diagonal) < 0.01
+    # and it is not far out either: on average within a tenth of a diagonal of the farthest vertex nearby
+    assert np.mean(outer_radius_np(shell, u) - r) < 0.25 * mesh.diagonal
+
+
+def test_positions_round_trip_inside_the_shell_and_are_clipped_into_it(mesh):
+    scale = _scale(mesh, jnp.float64) if jax.config.jax_enable_x64 else _scale(mesh)
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(6, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    shell = make_shell(mesh, mesh.centre)
+    h = np.asarray([SHELL_MIN + 0.01, 0.1, 0.2, 0.3, SHELL_MAX + 0.5, SHELL_MIN - 0.015])
+    pos = mesh.centre + (outer_radius_np(shell, u) + h * mesh.diagonal)[:, None] * u
+    anchors = anchor_frames(u + 0.2 * rng.normal(size=u.shape))
+    raw = position_to_raw(pos, anchors, scale)
+    fixed = as_params({**{k: np.zeros(6) for k in ("gain", "size", "rotation", "bend", "bulge", "anisotropy",
+                                                    "sharpness", "radius", "normal_smoothing", "projection")},
+                       "position": pos, "pivot": np.tile(mesh.centre, (6, 1))})
+    back = np.asarray(unpack(jnp.asarray(raw, jnp.float32), fixed, jnp.asarray(anchors, jnp.float32), ("position",), scale).position)
+    assert np.allclose(back[:4], pos[:4], atol=2e-4 * mesh.diagonal)
+    rel = back - mesh.centre
+    hb = (np.linalg.norm(rel, axis=1) - outer_radius_np(shell, rel / np.linalg.norm(rel, axis=1, keepdims=True))) / mesh.diagonal
+    assert np.all(hb >= SHELL_MIN - 1e-4) and np.all(hb <= SHELL_MAX + 1e-4)
+    assert np.allclose(rel[4:] / np.linalg.norm(rel[4:], axis=1, keepdims=True), u[4:], atol=1e-4)  # direction kept
+
+
+def test_an_edit_keeps_its_gain_sign_whatever_its_raw_numbers(mesh):
+    scale = _scale(mesh)
+    gains = np.asarray([-1.5, 0.7, -0.02, 0.0])
+    fixed = as_params({**{k: np.zeros(4) for k in ("size", "rotation", "bend", "bulge", "anisotropy", "sharpness",
+                                                    "radius", "normal_smoothing", "projection")},
+                       "gain": gains, "position": np.tile(mesh.centre + [0, 0, 2.0], (4, 1)),
+                       "pivot": np.tile(mesh.centre, (4, 1))})
+    anchors = jnp.asarray(anchor_frames(np.tile([0.0, 0.0, 1.0], (4, 1))), jnp.float32)
+    for r in (-30.0, -2.0, 0.0, 2.0, 30.0):
+        g = np.asarray(unpack(jnp.full((4, 1), r, jnp.float32), fixed, anchors, ("gain",), scale).gain)
+        assert np.all(np.sign(g[:3]) == np.sign(gains[:3])) and g[3] >= 0
+        assert np.all(np.abs(g) <= GAIN_MAX)
+
+
+@pytest.fixture(scope="module")
+def two_key_solver():
+    case = model_case(1, size=64, edits=2, keys=2)
+    rs = _RigSolver(case.mesh, case.keys, case.toon, "Y", FitSettings(), [[] for _ in case.keys], {}, None)
+    rows, anchors = rs.seeds([[] for _ in case.keys], [], 2)
+    fixed, raw, _ = rs._fixed(rows, anchors)
+    return rs, fixed, raw
+
+
+def test_a_key_block_s_jacobian_formed_edit_by_edit_is_autodiff_s(two_key_solver):
+    rs, fixed, raw = two_key_solver
+    dt = jnp.float32
+    anneal = Anneal(*(jnp.asarray(x, dt) for x in (0.05, 0.1, 1e-6, rs.tau_s, 0.0, 1e-3)))
+    coupling = rs._coupling(raw, 1)
+    fixed1, raw1, data1 = rs._block(fixed, 1), jnp.asarray(raw[1:2], dt), _key_slice(rs.data[0], 1)
+    ps = make_pushes_sum(rs.free)
+    fast = jax.jacfwd(lambda r: residual(r, fixed1, data1, anneal, coupling, ps, False, rs.free))(raw1)
+    plain = jax.jacfwd(lambda r: residual(r, fixed1, data1, anneal, coupling, ps.fun, False, rs.free))(raw1)
+    assert fast.shape == plain.shape and fast.shape[-3:] == raw1.shape
+    assert np.linalg.norm(np.asarray(fast - plain)) <= 1e-4 * np.linalg.norm(np.asarray(plain))
+    # the coupling rows move with the key's own numbers
+    e, p = raw.shape[1:]
+    assert np.abs(np.asarray(fast)[-e * p:]).max() > 0.0
+
+
+def test_coupling_rows_vanish_at_the_neighbour_s_values_and_weigh_closer_keys_more(two_key_solver):
+    rs, fixed, raw = two_key_solver
+    dt = jnp.float32
+    anneal = Anneal(*(jnp.asarray(x, dt) for x in (0.05, 0.1, 0.0, rs.tau_s, 0.0, 1e-2)))
+    ps = make_pushes_sum(rs.free)
+    assert [j for j, _ in rs.neighbours[0]] == [1] and [j for j, _ in rs.neighbours[1]] == [0]
+    e, p = raw.shape[1:]
+    same = np.stack([raw[0], raw[0]])
+    coupling = rs._coupling(same, 1)
+    fixed1, data1 = rs._block(fixed, 1), _key_slice(rs.data[0], 1)
+    r = np.asarray(residual(jnp.asarray(same[1:2], dt), fixed1, data1, anneal, coupling, ps, False, rs.free))
+    assert np.abs(r[-e * p:]).max() < 1e-6
+    moved = same[1:2].copy()
+    moved[0, 0, 5] += 0.35  # edit 0's rotation (after position 3, gain, size) by 20°: one coupling unit
+    r = np.asarray(residual(jnp.asarray(moved, dt), fixed1, data1, anneal, coupling, ps, False, rs.free))
+    c = r[-e * p:]
+    omega = math.acos(float(np.clip(rs.lights[0] @ rs.lights[1], -1, 1)))
+    assert np.count_nonzero(np.abs(c) > 1e-6) == 1
+    assert abs(float(np.abs(c).max()) - math.sqrt(1e-2 / omega)) < 1e-3 * math.sqrt(1e-2 / omega)
+    closer = _neighbours([rs.lights[0], rs.lights[0] * 0.9 + rs.lights[1] * 0.1])
+    assert closer[0][0][1] > rs.neighbours[0][0][1]
+
+
+def _region(points, sign=-1):
+    points = np.asarray(points, np.float64)
+    return Region(sign, points, np.tile([0.0, 0.0, 1.0], (len(points), 1)), np.zeros(len(points)), 0.0)
+
+
+def test_regions_painted_at_several_keys_are_one_shape_and_seed_one_edit():
+    rng = np.random.default_rng(0)
+    pivot = np.zeros(3)
+    front = rng.normal(scale=0.05, size=(40, 3)) + [0.0, 0.3, 1.0]
+    moved = rng.normal(scale=0.05, size=(30, 3)) + [0.25, 0.3, 1.0]  # ~14° round the head
+    side = rng.normal(scale=0.05, size=(50, 3)) + [1.0, 0.0, 0.0]
+    lights = [np.array([0.0, 0.0, 1.0]), np.array([0.6, 0.0, 0.8]), np.array([0.0, 0.6, 0.8])]
+    per_key = [[_region(front), _region(side, +1)], [_region(moved), _region(side)], []]
+    groups = group_regions(per_key, lights, pivot)
+    shapes = sorted((sorted(g), g[min(g)].sign) for g in groups)
+    # the stroke at keys 0 and 1 is one shape; the side regions of opposite sign are two
+    assert shapes == sorted([([0, 1], -1), ([0], +1), ([1], -1)])
+    stroke = next(g for g in groups if sorted(g) == [0, 1])
+    rows, anchor = seed_group(stroke, lights, pivot, 2.0, "Y")
+    assert len(rows) == 3
+    assert rows[0]["gain"] < 0 and rows[1]["gain"] < 0
+    assert rows[2]["gain"] == -FADE_GAIN  # not painted at key 2: it starts faint, of its own sign
+    assert abs(np.linalg.norm(anchor) - 1.0) < 1e-9 and anchor @ np.array([0.1, 0.3, 1.0]) > 0.9
