@@ -108,6 +108,96 @@ def suzanne_rig(path: Path, drive: str = "light") -> Path:
     return path
 
 
+def around(axis, deg: float, az: float) -> list[float]:
+    """The direction ``deg`` degrees from ``axis``, at azimuth ``az`` degrees about it."""
+    a = np.asarray(unit(axis))
+    t = np.cross(a, [0.0, 0.0, 1.0] if abs(a[2]) < 0.9 else [1.0, 0.0, 0.0])
+    t /= np.linalg.norm(t)
+    b = np.cross(a, t)
+    th, ph = np.radians(deg), np.radians(az)
+    return unit(np.cos(th) * a + np.sin(th) * (np.cos(ph) * t + np.sin(ph) * b))
+
+
+V2_AXIS = unit([0.2, 0.45, 0.85])
+V2_KEYS = {
+    "rim": [around(V2_AXIS, 35, 20), around(V2_AXIS, 35, 200)],
+    "brow": [around(V2_AXIS, 40, a) for a in (0, 130, 245)],
+    "patch": [around(V2_AXIS, 32, a) for a in (10, 100, 190, 280)],  # cocircular
+    "glint": [around(V2_AXIS, 26 + 6 * i, a) for i, a in enumerate((0, 70, 150, 215, 290))],
+}
+
+
+def suzanne_rig_v2(path: Path, kind: str | None = None) -> Path:
+    """A version 2 rig on Suzanne (``interpolation.kind`` omitted: linear): edits with 1, 2, 3, 4 (cocircular)
+    and 5 keys over light, locators swinging round the head between keys, one projected from the light."""
+    from shadingrig.render import load_mesh
+
+    mesh = load_mesh(MESHES / "suzanne.obj")
+    c, diag = mesh.centre, mesh.diagonal
+    rng = np.random.default_rng(12)
+
+    def keys(lights, gain, spot):
+        out = []
+        for i, L in enumerate(lights):
+            d = np.asarray(spot) + 0.5 * rng.normal(size=3)
+            out.append({"light": L, "position": [float(x) for x in c + 0.6 * diag * np.asarray(unit(d))],
+                        "gain": float(gain * rng.uniform(0.7, 1.3)), "size": float(rng.uniform(0.1, 0.22)),
+                        "rotation": float(rng.uniform(-60, 60)), "bend": float(rng.uniform(-0.3, 0.3)),
+                        "bulge": float(rng.uniform(-0.3, 0.3)), "anisotropy": float(rng.uniform(0, 0.6)),
+                        "sharpness": float(rng.uniform(0, 0.8)), "radius": float(diag * rng.uniform(0.7, 1.2)),
+                        "normal_smoothing": float(rng.uniform(0.1, 0.9))})
+        return out
+
+    rim = keys(V2_KEYS["rim"], 1.5, [-0.7, 0.1, 0.6])
+    for k, d in zip(rim, ([-0.95, 0.15, 0.3], [0.45, 0.2, 0.9])):  # 100° apart round the head: the chord would cut in
+        k["position"] = [float(x) for x in c + 0.55 * diag * np.asarray(unit(d))]
+    edits = [
+        {"name": "cheek", "keys": keys([unit(LIGHTS[0])], 1.2, [0.6, -0.2, 0.8])},
+        {"name": "rim", "keys": rim},
+        {"name": "brow", "keys": keys(V2_KEYS["brow"], -1.6, [-0.2, 0.7, 0.7])},
+        {"name": "patch", "keys": keys(V2_KEYS["patch"], 1.4, [0.5, 0.4, 0.8])},
+        {"name": "glint", "projection": "light", "pivot": [float(x) for x in c + 0.05 * diag],
+         "keys": keys(V2_KEYS["glint"], 1.0, [0.1, 0.2, 1.0])},
+    ]
+    data = {
+        "format": "shadingrig.rig",
+        "version": 2,
+        "name": "suzanne v2",
+        "mesh": {"path": str(MESHES / "suzanne.obj")},
+        "toon": {"shadow_threshold": 0.0, "highlight_threshold": 0.8, "outline_threshold": 0.12,
+                 "base_color": [0.7, 0.75, 0.5], "shade_intensity": 0.4, "highlight_intensity": 0.6},
+        "drive": "light",
+        "edits": edits,
+    }
+    if kind is not None:
+        data["interpolation"] = {"kind": kind}
+    path.write_text(json.dumps(data, indent=1), encoding="utf-8")
+    return path
+
+
+def v2_lights() -> dict[str, list[float]]:
+    """Lights where the v2 rig's 5-key edit blends in each of MODEL.md's cases (checked in the test)."""
+    from shadingrig.rigs._blend import blend_plan
+
+    five = blend_plan(np.asarray(V2_KEYS["glint"]))
+    X, cc = np.asarray(five["points"]), np.asarray(five["centre"])
+
+    def light_of(x):
+        t = x - cc
+        th = float(np.linalg.norm(t))
+        return unit(np.cos(th) * cc + np.sin(th) * t / th)
+
+    tri, seg = five["triangles"][1], five["segments"][2]
+    return {
+        "at a key": V2_KEYS["glint"][3],
+        "inside a triangle": light_of(0.7 * X[tri].mean(axis=0) + 0.3 * X[tri[0]]),
+        "on a segment": light_of(0.35 * X[seg[0]] + 0.65 * X[seg[1]]),
+        "between two keys": unit(np.add(*V2_KEYS["rim"])),
+        "outside the hull": around(V2_AXIS, 62, 115),
+        "behind the keys": around(V2_AXIS, 125, 300),
+    }
+
+
 def camera(mesh, size: int = SIZE):
     from shadingrig.render import Camera
 
@@ -155,7 +245,8 @@ def test_export_writes_a_folder_that_travels(tmp_path):
 def test_addon_is_self_contained():
     src = addon_source()
     tree = ast.parse(src)
-    allowed = {"bpy", "bpy_extras", "mathutils", "json", "math", "os", "sys", "argparse", "importlib"}
+    allowed = {"bpy", "bpy_extras", "mathutils", "json", "math", "os", "sys", "argparse", "importlib", "itertools",
+               "numpy"}  # numpy: Blender ships it (the linear blend's copy of rigs/_blend.py uses it)
     mods = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -164,6 +255,102 @@ def test_addon_is_self_contained():
             mods.add((node.module or "").split(".")[0])
     assert mods <= allowed, mods - allowed
     assert "bl_info" in src and "def register" in src and "def unregister" in src
+
+
+def _addon_blend_copy() -> tuple[str, dict]:
+    """The add-on's copy of rigs/_blend.py (between its markers), and a namespace it ran in (no bpy needed)."""
+    import itertools
+    import math
+
+    src = addon_source()
+    block = src[src.index("# >>> blend"):src.index("# <<< blend")]
+    ns: dict = {"math": math, "itertools": itertools, "np": np}
+    exec(compile(block, "shadingrig_blender.py (blend copy)", "exec"), ns)
+    return block, ns
+
+
+def test_addon_carries_rigs_blend_verbatim():
+    """The add-on's copy of the linear blend is rigs/_blend.py's code, statement for statement."""
+    import ast
+
+    from shadingrig.rigs import _blend
+
+    block, _ = _addon_blend_copy()
+    ref = Path(_blend.__file__).read_text(encoding="utf-8")
+    ref_body = [n for n in ast.parse(ref).body[1:] if not isinstance(n, (ast.Import, ast.ImportFrom))]  # less the docstring
+    got_body = ast.parse(block).body
+    assert [ast.dump(n) for n in got_body] == [ast.dump(n) for n in ref_body], (
+        "the add-on's copy of rigs/_blend.py is out of date: copy rigs/_blend.py from its first constant to its end "
+        "between the '# >>> blend' and '# <<< blend' markers of rigs/export/templates/shadingrig_blender.py")
+    names = {n.name for n in got_body if isinstance(n, ast.FunctionDef)}
+    assert {"blend_plan", "plan_point", "plan_weights", "blend_positions"} <= names
+
+
+def _random_key_sets(rng, n: int):
+    """Key sets of 2-6 keys: random within 5-85° of a random axis, cocircular, collinear (one great circle),
+    nearly coincident pairs, and some spread too far."""
+    def unit3(v):
+        v = np.asarray(v, dtype=np.float64)
+        return v / np.linalg.norm(v)
+
+    def around(c, deg, az):
+        t = unit3(np.cross(c, [0.3, 0.1, 0.9] if abs(c[2]) < 0.9 else [1.0, 0.0, 0.0]))
+        b = np.cross(c, t)
+        th, ph = np.radians(deg), np.radians(az)
+        return unit3(np.cos(th) * c + np.sin(th) * (np.cos(ph) * t + np.sin(ph) * b))
+
+    for i in range(n):
+        c = unit3(rng.normal(size=3))
+        k = int(rng.integers(2, 7))
+        kind = i % 5
+        if kind == 0 or kind == 1:
+            spread = rng.uniform(5, 85)
+            keys = [around(c, rng.uniform(0, spread), rng.uniform(0, 360)) for _ in range(k)]
+        elif kind == 2:  # cocircular (a regular polygon and a rotated one)
+            r, a0 = rng.uniform(10, 60), rng.uniform(0, 360)
+            keys = [around(c, r, a0 + 360 * j / k) for j in range(k)]
+        elif kind == 3:  # on one great circle through c
+            a0 = rng.uniform(0, 180)
+            keys = [around(c, float(d), a0) for d in rng.uniform(-60, 60, size=k)]
+        elif i % 10 == 4:  # some keys far from the others
+            keys = [around(c, rng.uniform(0, 30), rng.uniform(0, 360)) for _ in range(k - 1)]
+            keys.append(around(c, rng.uniform(60, 175), rng.uniform(0, 360)))
+        else:  # balanced all round one great circle: no mean direction, too far apart to blend
+            a0 = rng.uniform(0, 360)
+            keys = [around(c, 90, a0 + 360 * j / k) for j in range(k)]
+        yield np.asarray(keys)
+
+
+def test_addon_blend_copy_behaves_as_rigs_blend():
+    """Plans (centre, points, triangles, inverses, segments) and weights equal to rigs._blend's on 400
+    random key sets, at lights at the keys, inside and outside their hull, and behind them; the same errors."""
+    from shadingrig.rigs import _blend
+
+    _, ns = _addon_blend_copy()
+    rng = np.random.default_rng(2024)
+    seen = {"triangles": 0, "collinear": 0, "refused": 0, "cocircular": 0}
+    for i, keys in enumerate(_random_key_sets(rng, 400)):
+        try:
+            ref = _blend.blend_plan(keys)
+        except ValueError as e:
+            with pytest.raises(ValueError) as info:
+                ns["blend_plan"](keys.tolist())
+            assert str(info.value) == str(e)
+            seen["refused"] += 1
+            continue
+        got = ns["blend_plan"](keys.tolist())
+        assert got == ref, i  # plain lists, bit for bit
+        seen["triangles" if ref["triangles"] else "collinear"] += 1
+        seen["cocircular"] += int(i % 5 == 2 and len(keys) >= 4)
+        c = np.asarray(ref["centre"])
+        lights = np.concatenate([keys, rng.normal(size=(30, 3)), c + 0.3 * rng.normal(size=(10, 3)), -c + 0.5 * rng.normal(size=(6, 3))])
+        lights /= np.linalg.norm(lights, axis=1, keepdims=True)
+        w_ref = _blend.plan_weights(ref, lights)
+        w_got = np.asarray(ns["plan_weights"](got, lights))
+        np.testing.assert_array_equal(w_got, w_ref)
+        pos = rng.normal(size=(len(keys), 3))
+        np.testing.assert_array_equal(ns["blend_positions"](pos, c, w_got), _blend.blend_positions(pos, c, w_ref))
+    assert min(seen.values()) >= 15, seen
 
 
 def test_export_refuses_a_rig_without_an_obj_mesh(tmp_path):
@@ -305,7 +492,7 @@ def test_reopened_file_follows_the_sun_and_writes_back(built):
         assert objs[name] == ["EMPTY", "suzanne test"], name
     assert objs["ShadingRig Sun"][0] == "LIGHT" and objs["ShadingRig Camera"][0] == "CAMERA"
     assert res["custom_normals"] is True  # Suzanne's own normals are kept
-    assert res["material"] == "suzanne test ShadingRig" and res["groups"] == ["ShadingRig Edit v1"] * 4
+    assert res["material"] == "suzanne test ShadingRig" and res["groups"] == ["ShadingRig Edit v2"] * 4
     assert res["drivers"] > 60 and res["driver_types"] == ["SUM"] and res["variable_types"] == ["SINGLE_PROP"]
     assert res["drivers_valid"]
     # the drivers follow the sun after the reopen
@@ -330,6 +517,9 @@ def test_reopened_file_follows_the_sun_and_writes_back(built):
     )
     assert back.replace(mesh_path=None) == expect.replace(mesh_path=None)
     assert Path(back.mesh_path).resolve() == (out / "suzanne.obj").resolve()
+    # a version 1 rig (spherical-Gaussian, kappa 6) is written back as version 2 saying so
+    written = json.loads((tmp / "written.json").read_text())
+    assert written["version"] == 2 and written["interpolation"] == {"kind": "spherical-gaussian", "sharpness": 6.0}
     assert res["import_op"] == ["FINISHED"] and res["export_op"] == ["FINISHED"]
     assert Rig.load(tmp / "written_op.json").replace(mesh_path=None) == rig.replace(mesh_path=None)
 
@@ -468,3 +658,141 @@ def test_z_up_rig_agrees(tmp_path):
         tone, iou = agreement(render_tones(rig, g, np.asarray(L), cam), blender_tones(rig, tmp_path / f"z{i}.png"))
         print(f"Z up, light {i}: tone agreement {tone:.4f}, mask IoU {iou:.4f}")
         assert iou >= 0.99 and tone >= AGREEMENT
+
+
+# ------------------------------------------------------------------ MODEL.md version 2 in Blender
+@pytest.fixture(scope="module")
+def built_v2(tmp_path_factory):
+    """The v2 Suzanne rig exported, built and rendered under the v2 lights, and written back, in Blender."""
+    bpy_python()
+    from shadingrig.render import load_mesh
+
+    tmp = tmp_path_factory.mktemp("blender_v2")
+    rig = Rig.load(suzanne_rig_v2(tmp / "rig.json"))
+    out = tmp / "export"
+    export_rig(rig, "blender", out)
+    cam = camera(load_mesh(MESHES / "suzanne.obj"), 112)
+    (tmp / "camera.json").write_text(json.dumps(cam.to_dict()))
+    lights = v2_lights()
+    args = [out / ADDON_NAME, "--", out / "suzanne_v2.json", tmp / "v2.blend", "--camera", tmp / "camera.json",
+            "--render", tmp / "v2_{i}.png"]
+    for L in lights.values():
+        args += ["--light", ",".join(map(repr, L))]
+    t0 = time.perf_counter()
+    run_bpy(args)
+    run_bpy([out / ADDON_NAME, "--", "--write-back", tmp / "v2.blend", tmp / "back.json"])
+    (tmp / "reopen.py").write_text(REOPEN_V2)
+    bad = tmp / "bad"
+    bad.mkdir()
+    base = {"format": "shadingrig.rig", "pivot": [0, 0, 0],
+            "edits": [{"name": "e", "keys": [{"light": [0, 1, 0], "position": [0, 0, 2], "radius": 3},
+                                             {"light": [0, -1, 0], "position": [0, 0, -2], "radius": 3}]}]}
+    for name, version, interp in (("v1_linear", 1, {"kind": "linear"}), ("v2_opposite", 2, None), ("v3", 3, None),
+                                  ("v2_unknown_kind", 2, {"kind": "cubic"}), ("v1_sg", 1, {"sharpness": 4.0})):
+        data = {**base, "version": version, **({"interpolation": interp} if interp else {})}
+        (bad / f"{name}.json").write_text(json.dumps(data))
+    proc = run_bpy([tmp / "reopen.py", "--", tmp / "v2.blend", out / ADDON_NAME, bad])
+    res = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("RESULT "))[7:])
+    print(f"\nBlender v2 build, {len(lights)} Cycles renders, write-back and reopen: {time.perf_counter() - t0:.1f} s")
+    return {"tmp": tmp, "out": out, "rig": Rig.load(out / "suzanne_v2.json"), "camera": cam, "lights": lights, "reopen": res}
+
+
+REOPEN_V2 = textwrap.dedent(
+    r'''
+    import importlib.util, json, sys
+    import bpy
+
+    blend, addon, bad_dir = sys.argv[sys.argv.index("--") + 1:]
+    spec = importlib.util.spec_from_file_location("shadingrig_blender", addon)
+    sr = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sr)
+    errors = {}
+    for name in ("v1_linear", "v2_opposite", "v3", "v2_unknown_kind"):
+        try:
+            sr.read_rig(f"{bad_dir}/{name}.json")
+            errors[name] = None
+        except sr.ShadingRigError as e:
+            errors[name] = str(e)
+    ok = sr.read_rig(f"{bad_dir}/v1_sg.json")[0]
+    errors["v1_sg"] = [ok["interpolation"], ok["kappa"]]
+    bpy.ops.wm.open_mainfile(filepath=blend, load_ui=False)
+    res = {"autorun": bpy.context.preferences.filepaths.use_scripts_auto_execute}
+    rig = [o for o in bpy.context.scene.objects if "shadingrig" in o.keys()][0]
+    res["interpolation"] = rig["interpolation"]
+    res["has_kappa"] = "kappa" in rig.keys()
+    tree = rig.data.materials[0].node_tree
+    drivers = tree.animation_data.drivers
+    res["drivers"] = len(drivers)
+    res["driver_types"] = sorted({d.driver.type for d in drivers})
+    res["variable_types"] = sorted({v.type for d in drivers for v in d.driver.variables})
+    res["drivers_valid"] = all(d.driver.is_valid for d in drivers)
+    res["scripted"] = [d.data_path for d in drivers if d.driver.type == "SCRIPTED"]
+    res["script_nodes"] = [n.name for n in tree.nodes if n.type == "SCRIPT"]
+    res["nodes"] = len(tree.nodes)
+    res["groups"] = sorted(n.node_tree.name for n in tree.nodes if n.type == "GROUP")
+    res["group_drivers"] = sum(len(g.animation_data.drivers) for g in bpy.data.node_groups if g.animation_data)
+    res["read_errors"] = errors
+    print("RESULT " + json.dumps(res))
+    '''
+)
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_cycles_render_agrees_with_the_model_v2_linear_blend(built_v2):
+    """The material computes MODEL.md version 2's linear weights from the sun (edits with 1, 2, 3, 4 and 5
+    keys): Cycles' tones agree with the model's under lights at a key, inside a triangle, on a segment,
+    half way between a two-key edit's keys, outside the keys' hull and behind them; the linear blend
+    matters there (the spherical-Gaussian one differs)."""
+    from shadingrig.render import gbuffer, load_mesh, render_tones
+    from shadingrig.rigs._blend import blend_plan, plan_weights
+
+    rig, cam, lights = built_v2["rig"], built_v2["camera"], built_v2["lights"]
+    assert rig.interpolation == "linear"
+    five = blend_plan(np.asarray(V2_KEYS["glint"]))
+    parts = {n: int((plan_weights(five, np.asarray(L)) > 1e-9).sum()) for n, L in lights.items()}
+    assert parts["at a key"] == 1 and parts["inside a triangle"] == 3 and parts["on a segment"] == 2
+    assert parts["outside the hull"] <= 2 and parts["behind the keys"] <= 2
+    assert float(np.dot(lights["behind the keys"], five["centre"])) < -0.3
+    g = gbuffer(load_mesh(rig.mesh_path), cam, backend="mitsuba")
+    sg = rig.replace(interpolation="spherical-gaussian", kappa=8.0)
+    differs = []
+    for i, (name, L) in enumerate(lights.items()):
+        ref = render_tones(rig, g, np.asarray(L), cam)
+        got = blender_tones(rig, built_v2["tmp"] / f"v2_{i}.png")
+        tone, iou = agreement(ref, got)
+        other = float(((ref != render_tones(sg, g, np.asarray(L), cam)) & g.mask).sum() / g.mask.sum())
+        differs.append(other)
+        print(f"{name:>18}: tone agreement {tone:.4f} over {int(((ref >= 0) & (got >= 0)).sum())} mesh pixels, "
+              f"mask IoU {iou:.4f} (the spherical-Gaussian blend would change {other:.1%})")
+        assert iou >= 0.99 and tone >= AGREEMENT, name
+    assert sum(d > 1 - AGREEMENT for d in differs) >= 3, differs  # the test tells the blends apart
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_v2_file_has_only_sum_drivers_and_writes_back_version_2(built_v2):
+    res = built_v2["reopen"]
+    assert res["autorun"] is False
+    assert res["interpolation"] == "linear" and res["has_kappa"] is False
+    assert res["driver_types"] == ["SUM"] and res["variable_types"] == ["SINGLE_PROP"] and res["drivers_valid"]
+    assert res["scripted"] == [] and res["script_nodes"] == []
+    groups = res["groups"]
+    assert [g for g in groups if g.startswith("ShadingRig Edit")] == ["ShadingRig Edit v2"] * 5
+    assert sorted(g for g in groups if g.startswith("ShadingRig Key Blend")) == [
+        f"ShadingRig Key Blend v2 ({k} keys)" for k in (2, 3, 4, 5)]
+    assert sorted(g for g in groups if g.startswith("ShadingRig Weights")) == [
+        f"ShadingRig Weights suzanne v2 ShadingRig: {e}" for e in ("brow", "glint", "patch", "rim")]
+    assert len(groups) == 13 and res["group_drivers"] == 0  # the plans are constants; every driver feeds the material
+    # the add-on reads versions 1 and 2 by MODEL.md's rules
+    err = res["read_errors"]
+    assert 'interpolation.kind "linear" is a version 2 rule' in err["v1_linear"]
+    assert "edits[0].keys: key lights spread 180° from their mean direction" in err["v2_opposite"]
+    assert "rig version 3; this add-on reads versions 1, 2" in err["v3"]
+    assert "got 'cubic'" in err["v2_unknown_kind"]
+    assert err["v1_sg"] == ["spherical-gaussian", 4.0]
+    # the write-back: version 2, the rig's blend, everything as imported
+    d = json.loads((built_v2["tmp"] / "back.json").read_text())
+    assert d["version"] == 2 and d["interpolation"] == {"kind": "linear"}
+    back = Rig.load(built_v2["tmp"] / "back.json")
+    assert back.replace(mesh_path=None) == built_v2["rig"].replace(mesh_path=None)

@@ -10,7 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shadingrig.rigs import Edit, Key, Rig, Toon, edit_at_frame, kappa_for_keys, validate_rig
+import re
+
+from shadingrig.rigs import Edit, Key, Rig, Toon, edit_at_frame, kappa_for_keys, rig_params, validate_rig
+from shadingrig.rigs._blend import blend_plan, plan_weights
 from shadingrig.rigs.export import export_rig
 from shadingrig.rigs.export._maya import PARAM_ATTRS, locator_names
 
@@ -25,11 +28,34 @@ LIGHTS = [unit([0.3, 0.8, 0.5]), unit([-0.7, 0.4, 0.4]), unit([0.5, -0.2, 0.8])]
 NAMES = ["cheek light", "cheek-light", "9 shadow"]
 
 
-def make_rig(drive: str, seed: int = 0) -> Rig:
+def around(axis, deg: float, az: float) -> tuple[float, float, float]:
+    """The direction ``deg`` degrees from ``axis``, at azimuth ``az`` degrees about it."""
+    a = np.asarray(unit(axis))
+    t = np.cross(a, [0.0, 0.0, 1.0])
+    t /= np.linalg.norm(t)
+    b = np.cross(a, t)
+    th, ph = np.radians(deg), np.radians(az)
+    return unit(np.cos(th) * a + np.sin(th) * (np.cos(ph) * t + np.sin(ph) * b))
+
+
+AXIS = unit([0.2, 0.7, 0.6])
+KEY_SETS = {
+    "two": [around(AXIS, 35, 20), around(AXIS, 35, 200)],
+    "three": LIGHTS,
+    "four": [around(AXIS, 35, a) for a in (10, 100, 190, 280)],  # cocircular
+    "five": [around(AXIS, 28 + 6 * i, a) for i, a in enumerate((0, 70, 150, 215, 290))],
+    "one": [LIGHTS[1]],
+}
+
+
+def make_rig(drive: str, seed: int = 0, interpolation: str = "linear", key_sets=None) -> Rig:
+    """Three edits with LIGHTS' keys (or one edit per entry of ``key_sets``), one with its own pivot."""
     rng = np.random.default_rng(seed)
     edits = []
-    for i, name in enumerate(NAMES):
-        frames = rng.permutation(len(LIGHTS))
+    sets = key_sets or [LIGHTS] * len(NAMES)
+    names = NAMES if key_sets is None else [f"edit {i}" for i in range(len(sets))]
+    for i, (name, lights) in enumerate(zip(names, sets)):
+        frames = rng.permutation(len(lights))
         keys = tuple(
             Key(
                 light=L,
@@ -45,7 +71,7 @@ def make_rig(drive: str, seed: int = 0) -> Rig:
                 normal_smoothing=float(rng.uniform(0.0, 1.0)),
                 frame=float(1 + 12 * frames[j]) if drive == "frame" else None,
             )
-            for j, L in enumerate(LIGHTS)
+            for j, L in enumerate(lights)
         )
         edits.append(
             Edit(name=name, keys=keys, projection="light" if i == 2 else "pivot", pivot=(0.1, 0.2, 0.0) if i == 1 else None)
@@ -55,6 +81,7 @@ def make_rig(drive: str, seed: int = 0) -> Rig:
         pivot=(0.0, 0.0, 0.0),
         toon=Toon(highlight_threshold=0.6, outline_threshold=None),
         kappa=kappa_for_keys(np.asarray(LIGHTS)),
+        interpolation=interpolation,  # type: ignore[arg-type]
         drive=drive,  # type: ignore[arg-type]
         name="maya rig",
     )
@@ -198,9 +225,180 @@ def run_script(path: Path, cmds: FakeCmds, monkeypatch) -> dict:
 
 
 # ----------------------------------------------------------------------- tests
-@pytest.mark.parametrize("drive", ["light", "frame"])
-def test_maya_script_makes_the_rigs_calls(tmp_path, monkeypatch, drive):
-    rig = make_rig(drive)
+# ------------------------------------------------- the expressions, evaluated
+class MelArray(list):
+    """A MEL array: reads past the end give 0, writes past the end grow it."""
+
+    def __getitem__(self, i):
+        return super().__getitem__(int(i)) if int(i) < len(self) else 0.0
+
+    def __setitem__(self, i, v):
+        i = int(i)
+        while len(self) <= i:
+            self.append(0.0)
+        super().__setitem__(i, v)
+
+
+_MEL_TYPE = r"(?:float|int)"
+
+
+def mel_to_python(text: str) -> str:
+    """Translate the MEL subset the exporter writes into Python, refusing anything else.
+
+    Statements one per line; ``for ($k = A; $k < B; $k++) {``, ``if (C) {``, ``} else {``, ``}``;
+    declarations ``float|int $x [= e];`` and ``float|int $a[] [= {..} | `getAttr n.a`];`` (every
+    variable declared before it is assigned); assignments to ``$x``, ``$a[i]`` and ``node.attr``;
+    ``&&``, ``max``, ``min``, ``sqrt``, ``exp``, ``atan2``; ``node.attr`` reads.
+    """
+    out: list[str] = []
+    depth = 0
+    declared: set[str] = set()
+
+    def expr(e: str) -> str:
+        e = re.sub(r"`getAttr ([A-Za-z_]\w*)\.(\w+)`", r'GET("\1.\2")', e)
+        e = re.sub(r'(?<![\w$."])([A-Za-z_]\w*)\.([A-Za-z_]\w*)(?![\w("])', r'GET("\1.\2")', e)
+        for name in re.findall(r"\$(\w+)", e):
+            assert name in declared, f"MEL: ${name} used before its declaration: {e}"
+        e = re.sub(r"\$(\w+)", r"v_\1", e).replace("&&", " and ")
+        for bad in ("?", "`", "<<", "{", "}", ";", "||", "!", "++", "--", "+=", "-=", "*=", "/="):
+            assert bad not in e, f"MEL construct {bad!r} not in the subset the tests read: {e}"
+        return e
+
+    for raw in text.splitlines():
+        line = raw.strip()
+        pad = "    " * depth
+        if not line or line.startswith("//"):
+            continue
+        if line == "}":
+            depth -= 1
+            continue
+        if line == "} else {":
+            out.append("    " * (depth - 1) + "else:")
+            continue
+        if m := re.fullmatch(r"for \(\$(\w+) = (.+); \$\1 < (.+); \$\1\+\+\) \{", line):
+            assert m.group(1) in declared, line
+            out.append(f"{pad}for v_{m.group(1)} in range(int({expr(m.group(2))}), int({expr(m.group(3))})):")
+            depth += 1
+            continue
+        if m := re.fullmatch(r"if \((.+)\) \{", line):
+            out.append(f"{pad}if {expr(m.group(1))}:")
+            depth += 1
+            continue
+        assert line.endswith(";"), f"MEL: statement without ';': {line}"
+        body = line[:-1]
+        if m := re.fullmatch(rf"({_MEL_TYPE}) \$(\w+)\[\](?: = (.+))?", body):
+            declared.add(m.group(2))
+            init = m.group(3)
+            if init is None:
+                val = "MelArray()"
+            elif init.startswith("{"):
+                val = f"MelArray([{init.strip('{}')}])"
+            else:
+                val = f"MelArray({expr(init)})"
+            out.append(f"{pad}v_{m.group(2)} = {val}")
+        elif m := re.fullmatch(rf"({_MEL_TYPE}) \$(\w+)(?: = (.+))?", body):
+            declared.add(m.group(2))
+            out.append(f"{pad}v_{m.group(2)} = {expr(m.group(3)) if m.group(3) else '0'}")
+        elif m := re.fullmatch(r"\$(\w+)(\[.+\])? = (.+)", body):
+            assert m.group(1) in declared, f"MEL: ${m.group(1)} assigned before its declaration"
+            target = f"v_{m.group(1)}" + (f"[{expr(m.group(2)[1:-1])}]" if m.group(2) else "")
+            rhs = expr(m.group(3))
+            if m.group(3).startswith("`getAttr"):  # an array read
+                rhs = f"MelArray({rhs})"
+            out.append(f"{pad}{target} = {rhs}")
+        elif m := re.fullmatch(r"([A-Za-z_]\w*)\.(\w+) = (.+)", body):
+            out.append(f'{pad}SET("{m.group(1)}.{m.group(2)}", {expr(m.group(3))})')
+        else:
+            raise AssertionError(f"MEL statement not in the subset the tests read: {line}")
+    assert depth == 0, "unbalanced braces"
+    return "\n".join(out)
+
+
+def run_expression(text: str, cmds: FakeCmds) -> dict[str, float]:
+    """Evaluate a MEL expression against the stand-in's attribute values; returns what it set."""
+    import math
+
+    def get(plug):
+        if plug in cmds.values:
+            v = cmds.values[plug]
+            return list(v) if isinstance(v, (list, tuple)) else v
+        node, attr = plug.split(".")
+        base, axis = attr[:-1], attr[-1]
+        return cmds.values[f"{node}.{base}"]["XYZ".index(axis)]
+
+    set_: dict[str, float] = {}
+    env = {"MelArray": MelArray, "GET": get, "SET": set_.__setitem__, "max": max, "min": min,
+           "sqrt": math.sqrt, "exp": math.exp, "atan2": math.atan2}
+    exec(compile(mel_to_python(text), "<mel>", "exec"), env)
+    return set_
+
+
+def check_expressions(cmds: FakeCmds, rig: Rig, root: str, locs: list[str], light) -> None:
+    """Every edit's expression at ``light`` gives the rig's parameters there (``rig_params``)."""
+    cmds.values[f"{root}.lightDir"] = tuple(2.5 * np.asarray(light))  # the expression normalises it
+    want = rig_params(rig, np.asarray(light))
+    for i, loc in enumerate(locs):
+        got = run_expression(cmds.values[f"{loc}_keyBlend.expression"], cmds)
+        assert set(got) == {f"{loc}.translate{a}" for a in "XYZ"} | {f"{loc}.{a}" for a in PARAM_ATTRS.values()}
+        np.testing.assert_allclose([got[f"{loc}.translate{a}"] for a in "XYZ"], want["position"][i], rtol=1e-12, atol=1e-12)
+        for field, attr in PARAM_ATTRS.items():
+            assert got[f"{loc}.{attr}"] == pytest.approx(float(want[field][i]), rel=1e-12, abs=1e-12), (loc, attr)
+
+
+@pytest.mark.parametrize("interpolation", ["linear", "spherical-gaussian"])
+def test_maya_expressions_play_the_rigs_blend(tmp_path, monkeypatch, interpolation):
+    """Edits with 1, 2, 3, 4 (cocircular) and 5 keys; lights at a key, inside a triangle, on a segment,
+    outside the keys' hull and behind them: each expression gives ``rig_params``' values."""
+    sets = [KEY_SETS[n] for n in ("two", "three", "four", "five", "one")]
+    rig = make_rig("light", seed=4, interpolation=interpolation, key_sets=sets)
+    script, _ = export_rig(rig, "maya", tmp_path, hook_renderman=False)
+    cmds = FakeCmds()
+    run_script(script, cmds, monkeypatch)
+    locs = locator_names(rig)
+    five = blend_plan(np.asarray(KEY_SETS["five"]))
+    X = np.asarray(five["points"])
+
+    def light_of(x):
+        c = np.asarray(five["centre"])
+        t = x - c
+        th = np.linalg.norm(t)
+        return unit(np.cos(th) * c + np.sin(th) * t / th)
+
+    tri, seg = five["triangles"][0], five["segments"][1]
+    lights = {
+        "at a key": KEY_SETS["five"][2],
+        "inside a triangle": light_of(X[tri].mean(axis=0)),
+        "on a segment": light_of(0.3 * X[seg[0]] + 0.7 * X[seg[1]]),
+        "outside the hull": around(AXIS, 65, 40),
+        "behind the keys": around(AXIS, 130, 250),
+    }
+    w = {n: (plan_weights(five, np.asarray(L)) > 1e-9).sum() for n, L in lights.items()}
+    assert w == {"at a key": 1, "inside a triangle": 3, "on a segment": 2, "outside the hull": 2, "behind the keys": 2}
+    assert float(np.dot(lights["behind the keys"], five["centre"])) < -0.5
+    for L in lights.values():
+        check_expressions(cmds, rig, "maya_rig_shadingRig", locs, L)
+    text = cmds.values[f"{locs[3]}_keyBlend.expression"]
+    assert ("atan2" in text and "$tri[]" in text) == (interpolation == "linear")
+    assert "$tri[]" not in cmds.values[f"{locs[0]}_keyBlend.expression"]  # two keys: no triangle
+
+
+def test_mel_reader_refuses_what_it_does_not_know():
+    """The interpreter the tests use is strict: what it cannot read fails the test rather than pass silently."""
+    ok = "\n".join(["float $a = 1.0;", "float $b[] = {1.0, 2.0};", "int $k = 0;", "for ($k = 0; $k < 2; $k++) {",
+                    "    $a = $a * $b[$k];", "}", "n.x = $a;"])
+    got: dict = {}
+    exec(compile(mel_to_python(ok), "<mel>", "exec"), {"MelArray": MelArray, "SET": got.__setitem__})
+    assert got == {"n.x": 2.0}
+    for bad in ["float $a = 1.0;\n$b = 2.0;", "$a = 1.0;", "float $a = 1.0;\nfloat $b = $a > 0 ? 1.0 : 2.0;",
+                "while (1) {\n}", "float $a = 1.0;\n$a += 1.0;", "vector $v = <<1, 2, 3>>;", "float $a = 1.0",
+                "float $a = 1.0;\nif ($a > 0) {", "float $a = 1.0;\nfloat $b = ($a > 0 || $a < -1);"]:
+        with pytest.raises(AssertionError):
+            mel_to_python(bad)
+
+
+@pytest.mark.parametrize("drive, interpolation", [("light", "linear"), ("light", "spherical-gaussian"), ("frame", "linear")])
+def test_maya_script_makes_the_rigs_calls(tmp_path, monkeypatch, drive, interpolation):
+    rig = make_rig(drive, interpolation=interpolation)
     script, osl = export_rig(rig, "maya", tmp_path, mesh_node="spotShape")
     assert script.name == "maya_rig_maya.py" and osl.name == "maya_rig.osl" and osl.exists()
     compile(script.read_text(), str(script), "exec")
@@ -252,8 +450,11 @@ def test_maya_script_makes_the_rigs_calls(tmp_path, monkeypatch, drive):
     assert cmds.values[f"{root}.useHighlight"] is True and cmds.values[f"{root}.highlightThreshold"] == 0.6
     assert cmds.values[f"{root}.useOutline"] is False
     assert cmds.values[f"{root}.baseColor"] == t.base_color
-    assert cmds.values[f"{root}.kappa"] == rig.kappa
+    assert cmds.values[f"{root}.interpolation"] == rig.interpolation
     assert cmds.values[f"{root}.drive"] == drive
+    assert (f"{root}.kappa" in cmds.values) == (interpolation == "spherical-gaussian")  # a linear rig has no κ
+    if interpolation == "spherical-gaussian":
+        assert cmds.values[f"{root}.kappa"] == rig.kappa
 
     if drive == "light":
         assert len(cmds.called("directionalLight")) == 1
@@ -271,8 +472,12 @@ def test_maya_script_makes_the_rigs_calls(tmp_path, monkeypatch, drive):
         for (_, _, kw), loc in zip(exprs, locs):
             text = kw["string"]
             for attr in ["translateX", "translateZ", *PARAM_ATTRS.values()]:
-                assert f"{loc}.{attr} = $acc / $ws;" in text
-            assert f"{root}.kappa" in text and f"{root}.lightDirX" in text
+                assert f"{loc}.{attr} = " in text
+            assert f"{root}.lightDirX" in text
+            assert (f"{root}.kappa" in text) == (rig.interpolation == "spherical-gaussian")
+        # evaluated (a MEL interpreter for the expressions' subset), the blend is the rig's, numerically
+        for L in [LIGHTS[0], LIGHTS[2], unit([0.1, 0.9, 0.3]), unit([-0.2, -0.9, -0.1])]:
+            check_expressions(cmds, rig, root, locs, L)
     else:
         assert not cmds.called("directionalLight") and not cmds.called("expression")
 

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from shadingrig.rigs import Edit, Key, Rig, Toon, kappa_for_keys, validate_rig
+from shadingrig.rigs._blend import blend_plan, plan_weights
 from shadingrig.rigs.export import export_rig
 from shadingrig.rigs.export._osl import KEY_SCALARS, MIN_ARRAY, shader_defaults, shader_name, shader_text
 
@@ -48,6 +49,26 @@ def unit(v) -> tuple[float, float, float]:
 LIGHTS = [unit([0.3, 0.8, 0.5]), unit([-0.7, 0.4, 0.4]), unit([0.5, -0.2, 0.8])]
 
 
+def around(axis, deg: float, az: float) -> tuple[float, float, float]:
+    """The direction ``deg`` degrees from ``axis``, at azimuth ``az`` degrees about it."""
+    a = np.asarray(unit(axis))
+    t = np.cross(a, [0.0, 0.0, 1.0] if abs(a[2]) < 0.9 else [1.0, 0.0, 0.0])
+    t /= np.linalg.norm(t)
+    b = np.cross(a, t)
+    th, ph = np.radians(deg), np.radians(az)
+    return unit(np.cos(th) * a + np.sin(th) * (np.cos(ph) * t + np.sin(ph) * b))
+
+
+V2_AXIS = unit([0.25, 0.6, 0.75])
+"""The mean direction the v2 test key sets are spread around."""
+V2_KEYS = {
+    "two": [around(V2_AXIS, 35, 20), around(V2_AXIS, 35, 200)],
+    "three": [around(V2_AXIS, 40, a) for a in (0, 130, 245)],
+    "square": [around(V2_AXIS, 35, a) for a in (10, 100, 190, 280)],  # cocircular: the first triangles win
+    "five": [around(V2_AXIS, 30 + 6 * i, a) for i, a in enumerate((0, 70, 150, 215, 290))],
+}
+
+
 def make_rig(
     centre,
     diagonal: float,
@@ -60,19 +81,24 @@ def make_rig(
     name: str = "test rig",
     lights=LIGHTS,
     mesh_path: str | None = None,
+    interpolation: str = "linear",
+    edit_lights=None,
 ) -> Rig:
     """A random valid rig around a mesh: locators 0.6 diagonal out, every parameter varied.
 
     The last edit projects from the light; for ``drive="frame"`` the keys get
     frames 1, 11, 21, ... in a shuffled order (the shader sorts them).
+    ``edit_lights`` (one list of key lights per edit) overrides ``lights`` and ``n_edits``.
     """
     rng = np.random.default_rng(seed)
     centre = np.asarray(centre, dtype=np.float64)
+    per_edit = [list(x) for x in edit_lights] if edit_lights is not None else [list(lights)] * n_edits
+    n_edits = len(per_edit)
     edits = []
-    for i in range(n_edits):
+    for i, lights_i in enumerate(per_edit):
         keys = []
-        frames = rng.permutation(len(lights))
-        for j, L in enumerate(lights):
+        frames = rng.permutation(len(lights_i))
+        for j, L in enumerate(lights_i):
             keys.append(
                 Key(
                     light=L,
@@ -98,7 +124,8 @@ def make_rig(
         mesh_path=mesh_path,
         up=up,  # type: ignore[arg-type]
         toon=toon or Toon(highlight_threshold=0.6, outline_threshold=0.2),
-        kappa=kappa_for_keys(np.asarray(lights)) if len(lights) > 1 else 10.0,
+        kappa=kappa_for_keys(np.asarray(per_edit[0])) if per_edit and len(per_edit[0]) > 1 else 10.0,
+        interpolation=interpolation,  # type: ignore[arg-type]
         drive=drive,  # type: ignore[arg-type]
         name=name,
     )
@@ -134,9 +161,9 @@ def padded(values) -> list[float]:
 
 
 # ---------------------------------------------------------- text, everywhere
-@pytest.mark.parametrize("drive", ["light", "frame"])
-def test_shader_defaults_are_the_rigs_keys(tmp_path, drive):
-    rig = unit_rig(drive=drive, seed=3)
+@pytest.mark.parametrize("drive, interpolation", [("light", "linear"), ("light", "spherical-gaussian"), ("frame", "linear")])
+def test_shader_defaults_are_the_rigs_keys(tmp_path, drive, interpolation):
+    rig = unit_rig(drive=drive, seed=3, interpolation=interpolation)
     (path,) = export_rig(rig, "osl", tmp_path)
     assert path == tmp_path / "test_rig.osl"
     text = path.read_text()
@@ -167,9 +194,43 @@ def test_shader_defaults_are_the_rigs_keys(tmp_path, drive):
     if drive == "frame":
         assert "kappa" not in got and got["key_frame"] == padded(k.frame for k in flat)
         assert got["frame"] == 1.0
-    else:
+        assert "tri_inverse" not in got and "blend linear" not in text and "blend spherical" not in text
+    elif interpolation == "spherical-gaussian":
         assert got["kappa"] == pytest.approx(rig.kappa, rel=1e-15) and "frame" not in got
+        assert "tri_inverse" not in got and "key_point" not in got
+        assert "exp(kappa" in text and "blend spherical-gaussian" in text
+    else:
+        assert "kappa" not in got and "frame" not in got and "blend linear" in text and "exp(kappa" not in text
     assert got == parse_defaults(shader_text(rig))  # deterministic
+
+
+def test_linear_blend_plan_is_baked_per_edit():
+    """The plan of every edit (centre, key points, triangles with their inverses, segments) as the shader's
+    arrays, key indices offset by the edit's first key; one-key edits have no triangle or segment."""
+    key_sets = [V2_KEYS["two"], V2_KEYS["five"], LIGHTS[:1], V2_KEYS["three"], V2_KEYS["square"]]
+    rig = unit_rig(edit_lights=key_sets, seed=5)
+    got = parse_defaults(shader_text(rig))
+    starts = np.cumsum([0] + [len(ks) for ks in key_sets])[:-1]
+    centre, points, tri_keys, tri_inv, seg_keys, tri_start, tri_count, seg_start, seg_count = ([] for _ in range(9))
+    for ks, k0 in zip(key_sets, starts):
+        plan = blend_plan(np.asarray(ks))
+        centre += plan["centre"]
+        points += [x for p in plan["points"] for x in p]
+        tri_start.append(len(tri_keys) // 3)
+        tri_count.append(len(plan["triangles"]))
+        tri_keys += [k0 + i for t in plan["triangles"] for i in t]
+        tri_inv += [x for m in plan["inverses"] for x in m]
+        seg_start.append(len(seg_keys) // 2)
+        seg_count.append(len(plan["segments"]))
+        seg_keys += [k0 + i for sg in plan["segments"] for i in sg]
+    assert got["edit_blend_centre"] == pytest.approx(padded(centre), rel=1e-15)
+    assert got["key_point"] == pytest.approx(padded(points), rel=1e-15)
+    assert got["tri_inverse"] == pytest.approx(padded(tri_inv), rel=1e-15)
+    assert got["tri_keys"] == padded(tri_keys) and got["seg_keys"] == padded(seg_keys)
+    assert got["edit_tri_start"] == padded(tri_start) and got["edit_tri_count"] == padded(tri_count)
+    assert got["edit_seg_start"] == padded(seg_start) and got["edit_seg_count"] == padded(seg_count)
+    assert tri_count == [0, 3, 0, 1, 2] and seg_count == [1, 5, 0, 3, 4]  # 2 keys: one segment; cocircular: 2 triangles
+    assert "#define NUM_KEYS 15" in shader_text(rig)
 
 
 def test_shader_names_and_edge_cases(tmp_path):
@@ -188,6 +249,15 @@ def test_shader_names_and_edge_cases(tmp_path):
     assert "#define NUM_EDITS 0" in shader_text(empty)
     with pytest.raises(Exception, match="no options"):
         export_rig(off, "osl", tmp_path, colour="red")
+    # a linear rig (built in memory, never validated) whose keys the blend cannot place: said, with the edit
+    from shadingrig.rigs import ShadingRigError
+
+    e0 = off.edits[0]
+    k0 = e0.keys[0]
+    opposite = e0.replace(name="both sides", keys=(k0, k0.replace(light=tuple(-x for x in k0.light))))
+    with pytest.raises(ShadingRigError, match=r"edit 'both sides': key lights spread \d+° from their mean direction"):
+        shader_text(off.replace(edits=(opposite,)))
+    assert "exp(kappa" in shader_text(off.replace(edits=(opposite,), interpolation="spherical-gaussian"))
 
 
 # ---------------------------------------------------- compile, with Cycles' OSL
@@ -207,6 +277,9 @@ def test_shaders_compile_with_cycles_osl(tmp_path):
     exe = bpy_python()
     rigs = [
         unit_rig(name="light_rig"),
+        unit_rig(name="sg_rig", interpolation="spherical-gaussian"),
+        unit_rig(name="v2_mixed", edit_lights=[V2_KEYS["two"], V2_KEYS["three"], LIGHTS[:1], V2_KEYS["square"], V2_KEYS["five"]]),
+        unit_rig(name="v2_one_edit_two_keys", edit_lights=[V2_KEYS["two"]], toon=Toon()),
         unit_rig(name="frame_rig", drive="frame"),
         unit_rig(name="z_up", up="Z"),
         unit_rig(name="one_key", n_edits=1, lights=LIGHTS[:1], toon=Toon()),
@@ -404,8 +477,9 @@ def test_cycles_render_matches_the_jax_model(tmp_path, spot, suzanne):
     bpy_python()
     size = 128
     report = []
-    # 1. spot, light drive, 3 edits (one projecting from the light), 4 lights, perspective
-    rig = make_rig(spot.centre, spot.diagonal, seed=1, name="spot_light")
+    # 1. spot, light drive, 3 edits (one projecting from the light), 4 lights, perspective; a version 1 rig
+    #    (spherical-Gaussian blend), as it played before MODEL.md version 2
+    rig = make_rig(spot.centre, spot.diagonal, seed=1, name="spot_light", interpolation="spherical-gaussian")
     cam = Camera.framing(spot, size, size, direction=(0.6, 0.3, 1.0))
     lights = [list(LIGHTS[0]), list(unit([0.0, 1.0, 0.6])), list(unit([-0.5, 0.1, 0.9])), list(LIGHTS[2])]
     osl = export_rig(rig, "osl", tmp_path / "a")[0]
@@ -448,7 +522,7 @@ def test_cycles_render_matches_the_jax_model(tmp_path, spot, suzanne):
     colour_ok = float((np.abs(col[..., :3] - want[..., :3]).max(axis=-1) < 1.5 / 255)[on].mean())
     report.append(("spot colour", 1, colour_ok, 0.0, 0.0))
 
-    # 3. suzanne (open mesh, own normals), Z up, cast shadows, orthographic
+    # 3. suzanne (open mesh, own normals), Z up, cast shadows, orthographic; the linear blend
     rig_s = make_rig(
         suzanne.centre,
         suzanne.diagonal,
@@ -533,3 +607,72 @@ def test_cycles_render_matches_the_jax_model(tmp_path, spot, suzanne):
     lines = [f"{what:>24} {which!s:>5}: tones {agree:.2%}, |dS| median {med:.1e}, p99 {p99:.1e}" for what, which, agree, med, p99 in report]
     print("\n".join(lines))
     assert all(r[2] >= AGREEMENT for r in report), "\n".join(lines)
+
+
+def light_of(plan, x) -> list[float]:
+    """The direction whose point in the plan's plane is ``x`` (the inverse of MODEL.md's map about the centre)."""
+    c = np.asarray(plan["centre"])
+    t = np.asarray(x, dtype=np.float64) - c
+    th = float(np.linalg.norm(t))
+    return list(c) if th == 0.0 else list(unit(np.cos(th) * c + np.sin(th) * t / th))
+
+
+def v2_lights() -> dict[str, list[float]]:
+    """Lights where the v2 test rig's edits blend in each of MODEL.md's cases (see the test)."""
+    five = blend_plan(np.asarray(V2_KEYS["five"]))
+    X = np.asarray(five["points"])
+    tri = five["triangles"][1]
+    seg = five["segments"][2]
+    return {
+        "at a key": list(V2_KEYS["five"][3]),
+        "inside a triangle": light_of(five, X[tri].mean(axis=0) * 0.7 + X[tri[0]] * 0.3),
+        "on a segment": light_of(five, 0.35 * X[seg[0]] + 0.65 * X[seg[1]]),
+        "two keys' midpoint": list(unit(np.add(V2_KEYS["two"][0], V2_KEYS["two"][1]))),
+        "outside the hull": list(around(V2_AXIS, 62, 115)),
+        "behind the keys": list(around(V2_AXIS, 125, 300)),
+    }
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_cycles_render_matches_the_jax_model_v2_linear_blend(tmp_path, spot):
+    """MODEL.md version 2's linear blend computed in the shader: edits with 2, 3, 4 (cocircular) and 5 keys,
+    rendered by Cycles under lights at a key, inside a triangle, on a boundary segment, between two keys,
+    outside the keys' hull and behind them; tones ≥ 98 % equal and the field within float32 of JAX's."""
+    from shadingrig.render import Camera, gbuffer
+    from shadingrig.rigs import edit_at_light
+
+    bpy_python()
+    size = 112
+    key_sets = [V2_KEYS["two"], V2_KEYS["three"], V2_KEYS["square"], V2_KEYS["five"]]
+    rig = make_rig(spot.centre, spot.diagonal, seed=6, name="spot_v2", edit_lights=key_sets,
+                   toon=Toon(highlight_threshold=0.6, outline_threshold=0.15))
+    lights = v2_lights()
+    # each light is the case it is named for (number of keys taking part per edit)
+    plans = [blend_plan(np.asarray(ks)) for ks in key_sets]
+    parts = {name: [int((plan_weights(p, np.asarray(L)) > 1e-9).sum()) for p in plans] for name, L in lights.items()}
+    assert parts["at a key"][3] == 1 and parts["inside a triangle"][3] == 3 and parts["on a segment"][3] == 2
+    assert parts["two keys' midpoint"][0] == 2  # (and on the square's diagonal: two of its keys)
+    assert all(n <= 2 for n in parts["outside the hull"]) and all(n <= 2 for n in parts["behind the keys"])
+    assert all(float(np.dot(lights["behind the keys"], p["centre"])) < -0.3 for p in plans)
+    # the blend moves the locators: each light gives the edits other values than the first key's
+    moved = [float(np.linalg.norm(edit_at_light(e, np.asarray(L), rig)["position"] - np.asarray(e.keys[0].position)))
+             for e in rig.edits for L in lights.values()]
+    assert sum(m > 0.05 * spot.diagonal for m in moved) > len(moved) // 2
+
+    cam = Camera.framing(spot, size, size, direction=(0.4, 0.5, 1.0))
+    osl = export_rig(rig, "osl", tmp_path / "v2")[0]
+    names = list(lights)
+    renders = [{"inputs": {"light_dir": lights[n]}, "output": "tf", "out": str(tmp_path / f"v2_{i}.exr")}
+               for i, n in enumerate(names)]
+    _render_cycles(tmp_path, spot, cam, [{"osl": str(osl), "oso": str(osl.with_suffix(".oso")), "renders": renders}])
+    gb = gbuffer(spot, cam)
+    report = []
+    for i, n in enumerate(names):
+        a = np.load(tmp_path / f"v2_{i}.exr.npy")
+        agree, med, p99 = _compare(rig, gb, cam, a, light=lights[n])
+        report.append((n, parts[n], agree, med, p99))
+    lines = [f"{n:>20} {p}: tones {agree:.2%}, |dS| median {med:.1e}, p99 {p99:.1e}" for n, p, agree, med, p99 in report]
+    print("\n".join(lines))
+    assert all(r[2] >= AGREEMENT for r in report), "\n".join(lines)
+    assert all(r[3] < 1e-3 for r in report), "\n".join(lines)

@@ -29,7 +29,7 @@ LIGHTS = [unit([0.3, 0.8, 0.5]), unit([-0.7, 0.4, 0.4]), unit([0.5, -0.2, 0.8])]
 NAMES = ["edit 0", "edit-0", "9 lives", "cheek.L"]  # "edit 0" and "edit-0" both become edit_0
 
 
-def make_rig(mesh, drive: str, seed: int = 0, up: str = "Y") -> Rig:
+def make_rig(mesh, drive: str, seed: int = 0, up: str = "Y", interpolation: str = "linear") -> Rig:
     rng = np.random.default_rng(seed)
     edits = []
     for i, name in enumerate(NAMES):
@@ -68,7 +68,8 @@ def make_rig(mesh, drive: str, seed: int = 0, up: str = "Y") -> Rig:
         mesh_sha256="ab" * 32,
         up=up,  # type: ignore[arg-type]
         toon=Toon(highlight_threshold=0.6, outline_threshold=None, base_color=(0.9, 0.7, 0.5), cast_shadows=True),
-        kappa=kappa_for_keys(np.asarray(LIGHTS)),
+        kappa=kappa_for_keys(np.asarray(LIGHTS)) if interpolation == "spherical-gaussian" else 10.0,
+        interpolation=interpolation,  # type: ignore[arg-type]
         drive=drive,  # type: ignore[arg-type]
         name="spot rig",
         fit={"iou": [0.97, 0.98], "note": "seeded"},
@@ -93,22 +94,24 @@ def _close(a, b, path="") -> None:
         assert a == b, path
 
 
-@pytest.mark.parametrize("drive", ["light", "frame"])
-def test_usd_round_trip_evaluates_identically(tmp_path, spot, drive):
+@pytest.mark.parametrize("drive, interpolation", [("light", "linear"), ("light", "spherical-gaussian"),
+                                                   ("frame", "linear")])
+def test_usd_round_trip_evaluates_identically(tmp_path, spot, drive, interpolation):
     from shadingrig.render import shading_field
 
-    rig = make_rig(spot, drive)
+    rig = make_rig(spot, drive, interpolation=interpolation)
     (path,) = export_rig(rig, "usd", tmp_path / "out")
     assert path.name == "spot_rig.usda"
     back = read_usd_rig(path)
     _close(rig.to_dict(), back.to_dict())
     assert back.mesh_path == rig.mesh_path
+    assert back.interpolation == interpolation and back == rig.replace(mesh_path=back.mesh_path)
 
     rng = np.random.default_rng(7)
     idx = rng.choice(len(spot.vertices), 400, replace=False)
     p = spot.vertices[idx] + 0.01 * rng.normal(size=(400, 3))
     n = spot.normals[idx]
-    lights = [LIGHTS[0], unit([0.0, 1.0, 0.6]), unit([-0.5, 0.1, 0.9]), unit(rng.normal(size=3))]
+    lights = [LIGHTS[0], unit([0.0, 1.0, 0.6]), unit([-0.5, 0.1, 0.9]), unit(rng.normal(size=3)), unit([0.0, -1.0, -0.3])]
     frames = [None] if drive == "light" else [0.0, 3.0, 6.2, 10.0, 13.5, 17.0, 30.0]
     for L in lights:
         for f in frames:
@@ -130,7 +133,13 @@ def test_usd_stage_layout(tmp_path, spot, drive):
     assert tuple(root.GetAttribute("shadingRig:pivot").Get()) == pytest.approx(rig.pivot)
     assert root.GetAttribute("shadingRig:toon:highlightThreshold").Get() == 0.6
     assert not root.GetAttribute("shadingRig:toon:outlineThreshold").HasAuthoredValue()  # null = off
-    assert root.GetAttribute("shadingRig:kappa").Get() == rig.kappa
+    assert root.GetAttribute("shadingRig:interpolation").Get() == "linear"
+    assert root.GetAttribute("shadingRig:version").Get() == 2
+    assert not root.HasAttribute("shadingRig:kappa")  # κ belongs to the spherical-Gaussian blend only
+    sg = Usd.Stage.Open(str(export_rig(make_rig(spot, drive, interpolation="spherical-gaussian"), "usd", tmp_path / "sg")[0]))
+    sg_root = sg.GetDefaultPrim()
+    assert sg_root.GetAttribute("shadingRig:interpolation").Get() == "spherical-gaussian"
+    assert sg_root.GetAttribute("shadingRig:kappa").Get() == kappa_for_keys(np.asarray(LIGHTS))
 
     mesh = UsdGeom.Mesh(root.GetChild("Mesh"))
     assert len(mesh.GetPointsAttr().Get()) == len(spot.vertices)
@@ -165,6 +174,54 @@ def test_usd_stage_layout(tmp_path, spot, drive):
                     assert got == pytest.approx(float(want[name]), rel=1e-12), (attr, f)
     assert edits[0].GetAttribute("shadingRig:locked").Get() is True
     assert edits[2].HasAttribute("shadingRig:pivot") and not edits[0].HasAttribute("shadingRig:pivot")
+
+
+def test_usd_from_the_version_1_exporter_reads_as_spherical_gaussian(tmp_path, spot):
+    """A stage written before MODEL.md version 2 (version 1, no interpolation attribute) plays its κ blend."""
+    rig = make_rig(spot, "light", interpolation="spherical-gaussian")
+    (path,) = export_rig(rig, "usd", tmp_path)
+    stage = Usd.Stage.Open(str(path))
+    root = stage.GetDefaultPrim()
+    root.RemoveProperty("shadingRig:interpolation")
+    root.GetAttribute("shadingRig:version").Set(1)
+    old = tmp_path / "old.usda"
+    stage.GetRootLayer().Export(str(old))
+    assert "shadingRig:interpolation" not in old.read_text()
+    back = read_usd_rig(old)
+    assert back.interpolation == "spherical-gaussian" and back.kappa == rig.kappa
+    _close(rig.to_dict(), back.to_dict())
+    # without its κ too (a hand-made stage): MODEL.md's default 10
+    root.RemoveProperty("shadingRig:kappa")
+    stage.GetRootLayer().Export(str(old))
+    assert read_usd_rig(old).kappa == 10.0
+    # a version 1 stage cannot say "linear"; an unknown kind or version is refused by name
+    root.CreateAttribute("shadingRig:interpolation", pxr.Sdf.ValueTypeNames.Token, custom=True).Set("linear")
+    stage.GetRootLayer().Export(str(old))
+    with pytest.raises(Exception, match="version 2 rule"):
+        read_usd_rig(old)
+    root.GetAttribute("shadingRig:interpolation").Set("cubic")
+    root.GetAttribute("shadingRig:version").Set(2)
+    stage.GetRootLayer().Export(str(old))
+    with pytest.raises(Exception, match="'cubic' is unknown"):
+        read_usd_rig(old)
+    root.GetAttribute("shadingRig:version").Set(3)
+    stage.GetRootLayer().Export(str(old))
+    with pytest.raises(Exception, match="version 3 is not supported"):
+        read_usd_rig(old)
+
+
+def test_usd_linear_rig_with_keys_too_far_apart_is_refused(tmp_path, spot):
+    rig = make_rig(spot, "light", interpolation="spherical-gaussian")
+    e0 = rig.edits[0]
+    wide = (unit([1.0, 0.0, 0.0]), unit([-1.0, 0.0, 0.0]))  # opposite: no mean direction to blend about
+    e0 = e0.replace(keys=tuple(k.replace(light=L) for k, L in zip(e0.keys, wide)))
+    (path,) = export_rig(rig.replace(edits=(e0,)), "usd", tmp_path)  # fine under the spherical-Gaussian blend
+    assert read_usd_rig(path).interpolation == "spherical-gaussian"
+    stage = Usd.Stage.Open(str(path))
+    stage.GetDefaultPrim().GetAttribute("shadingRig:interpolation").Set("linear")
+    stage.GetRootLayer().Save()
+    with pytest.raises(Exception, match=r"edits\[0\]\.keys: key lights spread \d+° from their mean direction"):
+        read_usd_rig(path)
 
 
 def test_usd_without_mesh_and_errors(tmp_path):

@@ -1,4 +1,4 @@
-"""The rig file (MODEL.md version 1): data model, schema, every named error, defaults, save, key interpolation."""
+"""The rig file (MODEL.md version 2, reading version 1): data model, schema, every named error, defaults, save, key interpolation."""
 
 from __future__ import annotations
 
@@ -82,6 +82,7 @@ def _full_rig() -> Rig:
         toon=Toon(shadow_threshold=0.1, highlight_threshold=0.8, outline_threshold=0.2, cast_shadows=True,
                   base_color=(0.9, 0.5, 0.3), shade_intensity=0.4, highlight_intensity=0.7, outline_color=(0.1, 0.0, 0.2)),
         kappa=12.5,
+        interpolation="spherical-gaussian",
         name="suzanne test",
         fit={"iterations": 40, "loss": [0.5, 0.25, 0.125], "nested": {"ok": True, "none": None, "tag": "x"}},
     )
@@ -97,7 +98,7 @@ def _problems(data: dict, **kw) -> list[str]:
 def test_schema_ships_as_package_data_and_is_a_valid_2020_12_schema():
     schema = rig_schema()
     jsonschema.Draft202012Validator.check_schema(schema)
-    assert schema["properties"]["version"] == {"const": VERSION}
+    assert VERSION == 2 and schema["properties"]["version"] == {"enum": [1, VERSION]}
     # it is the file that ships inside the package
     from importlib.resources import files
 
@@ -215,14 +216,14 @@ def test_duplicate_edit_names_are_invalid():
     assert problems == ["edits[1].name 'a' is already the name of edits[0]: edit names must be unique"]
 
 
-@pytest.mark.parametrize("version", [2, 0, "1", None])
+@pytest.mark.parametrize("version", [3, 0, "1", None])
 def test_unknown_version_refused_by_name(version):
     data = _data(version=version)
     data["edits"][0]["keys"][0]["size"] = 0  # schema problems are not reported for a version we cannot read
     problems = _problems(data, source="future.json")
     assert len(problems) == 1
     assert f"unknown rig version {version!r}" in problems[0]
-    assert "reads version 1" in problems[0]
+    assert "reads version 1, 2" in problems[0]
 
 
 def test_not_a_rig_file():
@@ -339,7 +340,8 @@ def test_saved_file_stores_every_field_explicitly(tmp_path):
     assert set(d["toon"]) == {f.name for f in dataclasses.fields(Toon)}
     assert d["pivot"] == pytest.approx(list(SUZANNE_CENTRE))
     assert d["edits"][0]["keys"][0]["radius"] == pytest.approx(SUZANNE_DIAG)
-    assert d["interpolation"] == {"kind": "spherical-gaussian", "sharpness": 10.0} and d["up"] == "Y"
+    # a version 1 file saved again: version 2, its blend named
+    assert d["version"] == 2 and d["interpolation"] == {"kind": "spherical-gaussian", "sharpness": 10.0} and d["up"] == "Y"
 
 
 def test_null_turns_an_optional_threshold_off():
@@ -558,6 +560,11 @@ def test_edit_lookup_by_name():
 
 
 # ------------------------------------------------------- key interpolation
+def _sg(kappa: float) -> Rig:
+    """A rig that only carries the spherical-Gaussian blend with ``kappa`` (for ``edit_at_light``)."""
+    return Rig(edits=(), pivot=(0.0, 0.0, 0.0), kappa=kappa, interpolation="spherical-gaussian")
+
+
 def _unit(v) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
@@ -607,7 +614,7 @@ def test_single_key_used_as_it_is():
     key = Key(light=(0.0, 1.0, 0.0), position=(1.0, 2.0, 3.0), gain=-0.7, size=0.3, rotation=725.0, radius=2.0)
     edit = Edit("one", (key,))
     for L in _unit([[0, 1, 0], [0, -1, 0], [1, 0, 0]]):
-        p = edit_at_light(edit, L, kappa=1e4)
+        p = edit_at_light(edit, L, _sg(1e4))
         for name in KEY_PARAMS:
             assert np.array_equal(p[name], np.asarray(getattr(key, name))), name
 
@@ -648,13 +655,13 @@ def test_blending_is_linear_in_each_parameter():
     L = _unit([0.6, 0.8, 0.1])
     kappa = 4.0
     w = key_weights(_unit([[1, 0, 0], [0, 1, 0]]), L, kappa)
-    pa = edit_at_light(_two_key_edit(a0, a1), L, kappa)
-    pb = edit_at_light(_two_key_edit(b0, b1), L, kappa)
+    pa = edit_at_light(_two_key_edit(a0, a1), L, _sg(kappa))
+    pb = edit_at_light(_two_key_edit(b0, b1), L, _sg(kappa))
     s, t = 0.3, -1.7
     comb = lambda x, y: tuple(s * np.asarray(x) + t * np.asarray(y)) if isinstance(x, tuple) else s * x + t * y  # noqa: E731
     c0 = {k: comb(a0[k], b0[k]) for k in a0}
     c1 = {k: comb(a1[k], b1[k]) for k in a1}
-    pc = edit_at_light(_two_key_edit(c0, c1), L, kappa)
+    pc = edit_at_light(_two_key_edit(c0, c1), L, _sg(kappa))
     for name in KEY_PARAMS:
         expect = w[0] * np.asarray(a0[name]) + w[1] * np.asarray(a1[name])
         assert np.allclose(pa[name], expect, rtol=0, atol=1e-12), name
@@ -663,14 +670,14 @@ def test_blending_is_linear_in_each_parameter():
 
 def test_rotation_blended_as_the_number_stored():
     edit = _two_key_edit({"position": (0, 0, 1), "rotation": 350.0}, {"position": (0, 0, 1), "rotation": 10.0})
-    p = edit_at_light(edit, _unit([1, 1, 0]), kappa=10.0)  # equidistant: weights 1/2, 1/2
+    p = edit_at_light(edit, _unit([1, 1, 0]), _sg(10.0))  # equidistant: weights 1/2, 1/2
     assert float(p["rotation"]) == pytest.approx(180.0)
 
 
 def test_edit_at_light_batched():
     edit = _two_key_edit({"position": (0, 0, 1), "gain": 1.0}, {"position": (0, 0, 2), "gain": -1.0})
     lights = _unit(np.random.default_rng(5).normal(size=(4, 7, 3)))
-    p = edit_at_light(edit, lights, kappa=5.0)
+    p = edit_at_light(edit, lights, _sg(5.0))
     assert p["position"].shape == (4, 7, 3) and p["gain"].shape == (4, 7)
 
 
@@ -729,7 +736,7 @@ def test_rig_params_shapes_and_values():
         assert p[name].dtype == np.float64
     assert p["projection"].tolist() == [0.0, 1.0]
     assert p["pivot"][0] == pytest.approx(rig.pivot) and p["pivot"][1] == pytest.approx(rig.edits[1].pivot)
-    single = edit_at_light(rig.edits[0], L, rig.kappa)
+    single = edit_at_light(rig.edits[0], L, rig)
     for name in KEY_PARAMS:
         assert np.allclose(p[name][0], single[name]), name
     assert p["gain"][1] == -1.5  # one key: as it is

@@ -3,7 +3,10 @@
 Each exporter is ``export_<name>(rig, out_dir, **options) -> list[Path]`` in a
 private module of its own; ``export_rig`` picks one by name. They read a rig
 and its mesh and nothing else, and what they write depends on nothing of
-shadingrig at run time.
+shadingrig at run time. Each plays MODEL.md version 2: the rig's
+``interpolation`` names the key blend over light ("linear", whose plan the
+exporters precompute with ``rigs._blend.blend_plan``, or the
+"spherical-gaussian" blend of version 1 rigs, played as before).
 """
 
 from __future__ import annotations
@@ -58,6 +61,19 @@ def unique_identifiers(names: list[str]) -> list[str]:
         seen.add(name)
         out.append(name)
     return out
+
+
+def key_blend_plan(lights: Any, edit_name: str) -> dict[str, Any]:
+    """``rigs._blend.blend_plan`` of an edit's key lights (MODEL.md version 2's "linear" blend), for the
+    exporters that bake it; a set of keys the blend cannot place is a ``ShadingRigError`` naming the edit."""
+    import numpy as np
+
+    from .._blend import blend_plan
+
+    try:
+        return blend_plan(np.asarray(lights, dtype=np.float64).reshape(-1, 3))
+    except ValueError as e:
+        raise ShadingRigError(f"edit {edit_name!r}: {e}") from None
 
 
 def export_rig(rig: Rig, to: str, out_dir: str | os.PathLike[str], **options: Any) -> list[Path]:

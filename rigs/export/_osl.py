@@ -1,7 +1,10 @@
-"""The rig as an OSL surface shader: ``DIR/<rig name>.osl`` (MODEL.md, version 1).
+"""The rig as an OSL surface shader: ``DIR/<rig name>.osl`` (MODEL.md, version 2).
 
 The shader is generated per rig. It computes MODEL.md's whole function at a
-shading point: every edit's key blend over light (or linear over frame), the
+shading point: every edit's key blend over light by the rig's
+``interpolation`` ("linear": the piecewise-linear blend over the key lights'
+triangulation, locators blended about the pivot; "spherical-gaussian": the
+κ blend of version 1 rigs), or linear over frame for rigs driven by frame, the
 nine steps of one edit, the sum ``S = n · L + Σ B_i`` and the toon bands and
 outline of the seed's cel shader (PxrOSL → PxrConstant in RenderMan for
 Maya). The rig's numbers are the shader's parameter defaults, so any renderer
@@ -13,7 +16,15 @@ Parameters (all in rig space, the mesh's object space):
   (string, default ``"object"``) names the space it is given in, so a
   world-space sun direction can be connected with ``light_space = "world"``.
 - ``frame`` (float): only in shaders of rigs driven by frame.
-- ``kappa``: the key-blend sharpness κ (light-driven rigs).
+- ``kappa``: the key-blend sharpness κ (light-driven spherical-Gaussian rigs).
+- the linear blend's plan (light-driven "linear" rigs), precomputed per edit
+  by ``rigs._blend.blend_plan`` from the key lights: ``edit_blend_centre``
+  (3 floats per edit: the keys' mean direction c), ``key_point`` (3 floats
+  per key: X_k), ``edit_tri_start`` / ``edit_tri_count``, ``tri_keys`` (3
+  key indices per triangle, into the key arrays), ``tri_inverse`` (9 floats
+  per triangle, row-major), ``edit_seg_start`` / ``edit_seg_count``,
+  ``seg_keys`` (2 key indices per boundary segment). Overriding
+  ``key_light`` does not move the plan: re-export instead.
 - the toon block: ``shadow_threshold``, ``use_highlight`` /
   ``highlight_threshold``, ``use_outline`` / ``outline_threshold``,
   ``base_color``, ``shade_intensity``, ``highlight_intensity``,
@@ -42,7 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from .._rig import Edit, Key, Rig
-from . import rig_name
+from . import key_blend_plan, rig_name
 
 OSL_KEYWORDS = frozenset(
     """and break closure color continue do else emit float for if illuminance illuminate int matrix
@@ -135,7 +146,7 @@ def shader_defaults(rig: Rig) -> dict[str, Any]:
     if rig.drive == "frame":
         first_frame = min((k.frame for k in flat if k.frame is not None), default=0.0)
         d["frame"] = float(first_frame)
-    else:
+    elif rig.interpolation == "spherical-gaussian":
         d["kappa"] = float(rig.kappa)
     d.update(
         {
@@ -161,7 +172,39 @@ def shader_defaults(rig: Rig) -> dict[str, Any]:
     )
     for name in KEY_SCALARS:
         d["key_" + name] = [float(getattr(k, name)) for k in flat]
+    if uses_linear_blend(rig):
+        d.update(blend_defaults(keys_by_edit, starts, [e.name for e in rig.edits]))
     return d
+
+
+def uses_linear_blend(rig: Rig) -> bool:
+    """Whether the shader blends keys by MODEL.md version 2's "linear" rule (light drive, linear kind)."""
+    return rig.drive == "light" and rig.interpolation == "linear"
+
+
+def blend_defaults(keys_by_edit: list[list[Key]], starts: list[int], names: list[str] | None = None) -> dict[str, list]:
+    """The linear blend's plan of every edit (``rigs._blend.blend_plan``), as the shader's flat arrays.
+
+    Triangle and segment entries hold indices into the key arrays (the edit's
+    first key's index added); an edit with one key has neither.
+    """
+    out: dict[str, list] = {k: [] for k in ("edit_blend_centre", "key_point", "edit_tri_start", "edit_tri_count",
+                                            "tri_keys", "tri_inverse", "edit_seg_start", "edit_seg_count", "seg_keys")}
+    n_tri = n_seg = 0
+    for i, (ks, k0) in enumerate(zip(keys_by_edit, starts)):
+        plan = key_blend_plan([k.light for k in ks], names[i] if names else f"edits[{i}]")
+        out["edit_blend_centre"].extend(float(x) for x in plan["centre"])
+        out["key_point"].extend(float(x) for p in plan["points"] for x in p)
+        out["edit_tri_start"].append(n_tri)
+        out["edit_tri_count"].append(len(plan["triangles"]))
+        out["tri_keys"].extend(k0 + int(i) for t in plan["triangles"] for i in t)
+        out["tri_inverse"].extend(float(x) for m in plan["inverses"] for x in m)
+        out["edit_seg_start"].append(n_seg)
+        out["edit_seg_count"].append(len(plan["segments"]))
+        out["seg_keys"].extend(k0 + int(i) for sg in plan["segments"] for i in sg)
+        n_tri += len(plan["triangles"])
+        n_seg += len(plan["segments"])
+    return out
 
 
 def _shadow_bias(rig: Rig) -> float:
@@ -181,6 +224,7 @@ def _shadow_bias(rig: Rig) -> float:
 
 _BODY = r"""
 #define NUM_EDITS @NUM_EDITS@
+#define NUM_KEYS @NUM_KEYS@
 #define K_W 10.0
 #define TINY 1e-20
 #define AXIS_EPS2 1e-12
@@ -281,7 +325,7 @@ shader @NAME@(
     float key_frame[@K@] = @KEY_FRAME@,
     float key_position[@K3@] = @KEY_POSITION@,
 @KEY_SCALAR_PARAMS@
-    output color Cout = 0,
+@BLEND_PARAMS@    output color Cout = 0,
     output float tone = 0,
     output float field = 0)
 {
@@ -361,6 +405,83 @@ _BLEND_LIGHT = r"""        // key blend over light: w_k = exp(kappa (L . L_k - 1
         pe /= wsum;
 @DIVIDE@"""
 
+_BLEND_LINEAR = r"""        // key blend over light, MODEL.md version 2 "linear": the weights of x(L) in the keys' triangulation
+        float w[NUM_KEYS];
+        for (int k = 0; k < NUM_KEYS; ++k)
+            w[k] = 0.0;
+        if (nk == 1) {
+            w[k0] = 1.0;
+        } else {
+            // x(L): azimuthal equidistant about c, on the plane x . c = 1
+            vector c = sr_key_vec(edit_blend_centre, e);
+            float dc = dot(L, c);
+            vector tg = L - dc * c;
+            float sl = length(tg);
+            vector x = c + (atan2(sl, dc) / max(sl, 1e-12)) * tg;
+            // the first triangle whose barycentric coordinates are all >= -1e-9
+            int found = 0;
+            int t0 = edit_tri_start[e];
+            for (int t = t0; t < t0 + edit_tri_count[e]; ++t) {
+                if (!found) {
+                    int m = 9 * t;
+                    float b0 = tri_inverse[m] * x[0] + tri_inverse[m + 1] * x[1] + tri_inverse[m + 2] * x[2];
+                    float b1 = tri_inverse[m + 3] * x[0] + tri_inverse[m + 4] * x[1] + tri_inverse[m + 5] * x[2];
+                    float b2 = tri_inverse[m + 6] * x[0] + tri_inverse[m + 7] * x[1] + tri_inverse[m + 8] * x[2];
+                    if (b0 >= -1e-9 && b1 >= -1e-9 && b2 >= -1e-9) {
+                        b0 = max(b0, 0.0);
+                        b1 = max(b1, 0.0);
+                        b2 = max(b2, 0.0);
+                        float bs = b0 + b1 + b2;
+                        w[tri_keys[3 * t]] = b0 / bs;
+                        w[tri_keys[3 * t + 1]] = b1 / bs;
+                        w[tri_keys[3 * t + 2]] = b2 / bs;
+                        found = 1;
+                    }
+                }
+            }
+            // else the nearest point of the boundary segments (the first of equally near ones)
+            if (!found) {
+                float best = 1e30;
+                int ba = k0, bb = k0;
+                float bt = 0.0;
+                int s0 = edit_seg_start[e];
+                for (int sg = s0; sg < s0 + edit_seg_count[e]; ++sg) {
+                    int a = seg_keys[2 * sg], b = seg_keys[2 * sg + 1];
+                    vector pa = sr_key_vec(key_point, a);
+                    vector ab = sr_key_vec(key_point, b) - pa;
+                    float tt = clamp(dot(x - pa, ab) / dot(ab, ab), 0.0, 1.0);
+                    vector off = x - (pa + tt * ab);
+                    float dist = dot(off, off);
+                    if (dist < best) {
+                        best = dist;
+                        ba = a;
+                        bb = b;
+                        bt = tt;
+                    }
+                }
+                w[ba] += 1.0 - bt;
+                w[bb] += bt;
+            }
+        }
+        // blend: scalars as stored, the locator about the pivot (distance and direction apart)
+        point po = sr_key_vec(edit_pivot, e);
+        vector su = vector(0.0);
+        float sr = 0.0;
+        point pc = point(0.0);
+@ZERO@
+        for (int k = k0; k < k0 + nk; ++k) {
+            float wk = w[k];
+            point pk = sr_key_vec(key_position, k);
+            float rk = length(pk - po);
+            su += wk * (pk - po) / max(rk, TINY);
+            sr += wk * rk;
+            pc += wk * pk;
+@ACCUM@
+        }
+        float nu = length(su);
+        point pe = (nk == 1 || nu <= 1e-6) ? pc : po + sr * su / nu;
+"""
+
 _BLEND_FRAME = r"""        // keys linear in frame (sorted by frame), held before the first and after the last
         int ka = k0, kb = k0;
         float tb = 0.0;
@@ -397,6 +518,11 @@ def shader_text(rig: Rig) -> str:
                 f"        float P_{nm} = wa * key_{nm}[ka] + wb * key_{nm}[kb];" for nm in KEY_SCALARS
             ),
         )
+    elif uses_linear_blend(rig):
+        drive_param = ""
+        blend = _BLEND_LINEAR.replace(
+            "@ZERO@", "\n".join(f"        float P_{nm} = 0.0;" for nm in KEY_SCALARS)
+        ).replace("@ACCUM@", "\n".join(f"            P_{nm} += wk * key_{nm}[k];" for nm in KEY_SCALARS))
     else:
         drive_param = (
             f"    float kappa = {_num(d['kappa'])}\n"
@@ -410,6 +536,22 @@ def shader_text(rig: Rig) -> str:
     key_scalar_params = "\n".join(
         f"    float key_{nm}[{_size(n_keys)}] = {_farray(d['key_' + nm])}," for nm in KEY_SCALARS
     )
+    blend_params = ""
+    if uses_linear_blend(rig):
+        n_tri = sum(d["edit_tri_count"])
+        n_seg = sum(d["edit_seg_count"])
+        blend_params = (
+            "    // the linear blend's plan per edit (rigs._blend.blend_plan of the key lights)\n"
+            f"    float edit_blend_centre[{_size(3 * n_edits)}] = {_farray(d['edit_blend_centre'])},\n"
+            f"    float key_point[{_size(3 * n_keys)}] = {_farray(d['key_point'])},\n"
+            f"    int edit_tri_start[{_size(n_edits)}] = {_iarray(d['edit_tri_start'])},\n"
+            f"    int edit_tri_count[{_size(n_edits)}] = {_iarray(d['edit_tri_count'])},\n"
+            f"    int tri_keys[{_size(3 * n_tri)}] = {_iarray(d['tri_keys'])},\n"
+            f"    float tri_inverse[{_size(9 * n_tri)}] = {_farray(d['tri_inverse'])},\n"
+            f"    int edit_seg_start[{_size(n_edits)}] = {_iarray(d['edit_seg_start'])},\n"
+            f"    int edit_seg_count[{_size(n_edits)}] = {_iarray(d['edit_seg_count'])},\n"
+            f"    int seg_keys[{_size(2 * n_seg)}] = {_iarray(d['seg_keys'])},\n"
+        )
     up = rig.up_axis
     fwd = (0.0, 0.0, 1.0) if rig.up == "Y" else (0.0, -1.0, 0.0)
     subs = {
@@ -445,6 +587,7 @@ def shader_text(rig: Rig) -> str:
         "@KEY_FRAME@": _farray(d["key_frame"]),
         "@KEY_POSITION@": _farray(d["key_position"]),
         "@KEY_SCALAR_PARAMS@": key_scalar_params,
+        "@BLEND_PARAMS@": blend_params,
         "@UP@": _vec(up),
         "@FWD@": _vec(fwd),
         "@BLEND@": blend,
@@ -452,11 +595,12 @@ def shader_text(rig: Rig) -> str:
     shader = _SHADER
     for k, v in subs.items():
         shader = shader.replace(k, v)
-    body = _BODY.replace("@NUM_EDITS@", str(n_edits))
+    body = _BODY.replace("@NUM_EDITS@", str(n_edits)).replace("@NUM_KEYS@", str(_size(n_keys)))
     header = (
         f"// {shader_name(rig)}.osl: Shading Rig '{rig.name or shader_name(rig)}' as an OSL surface shader.\n"
-        "// Generated by shadingrig from the rig file; computes MODEL.md version 1 (drive: "
-        f"{rig.drive}, {n_edits} edit(s), {n_keys} key(s), up {rig.up}).\n"
+        "// Generated by shadingrig from the rig file; computes MODEL.md version 2 (drive: "
+        f"{rig.drive}" + (f", blend {rig.interpolation}" if rig.drive == "light" else "")
+        + f", {n_edits} edit(s), {n_keys} key(s), up {rig.up}).\n"
         "// Position and normal are taken in object space (rig space); light_dir is a parameter.\n"
         "// Outputs: Cout (toon colour), tone (0 shadow, 1 lit, 2 highlight, 3 outline), field (S).\n"
         "// Edits, in order: " + (", ".join(e.name for e in rig.edits) or "(none)") + "\n"

@@ -4,7 +4,8 @@ Layout (``<Rig>`` is ``rig_name(rig)``; every number is a double, so the round
 trip is exact)::
 
     /<Rig>                      Xform, the default prim: the rig
-        shadingRig:format, :version, :name, :up, :pivot, :drive, :kappa,
+        shadingRig:format, :version, :name, :up, :pivot, :drive,
+        shadingRig:interpolation ("linear" / "spherical-gaussian"), :kappa (spherical-gaussian only),
         shadingRig:meshPath (asset, relative to the .usda), :meshSha256, :fitJson,
         shadingRig:toon:shadowThreshold, :highlightThreshold, :outlineThreshold
         (unauthored = off), :castShadows, :baseColor, :shadeIntensity,
@@ -18,9 +19,11 @@ Keys, light drive: one array entry per key — ``shadingRig:keyLights``
 (vector3d[]), ``shadingRig:keyPositions`` (double3[]), and
 ``shadingRig:gain``, ``:size``, ``:rotation`` (degrees), ``:bend``, ``:bulge``,
 ``:anisotropy``, ``:sharpness``, ``:radius``, ``:normalSmoothing`` (double[]),
-with ``shadingRig:kappa`` on the root and ``shadingRig:keyFrames`` where keys
-carry frames (NaN for a key without); ``xformOp:translate`` is the first
-key's locator.
+and ``shadingRig:keyFrames`` where keys carry frames (NaN for a key without);
+``xformOp:translate`` is the first key's locator. The root's
+``shadingRig:interpolation`` names MODEL.md's blend of the keys over light
+(``shadingRig:kappa`` is κ of the spherical-Gaussian one); a stage without it
+(written before MODEL.md version 2) reads as ``"spherical-gaussian"``.
 
 Keys, frame drive: time samples at each key's frame on ``xformOp:translate``
 (the locator), ``shadingRig:light`` and every scalar above (scalar doubles);
@@ -41,7 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import ShadingRigError
-from .._rig import FORMAT, VERSION, Edit, Key, Rig, Toon
+from .._rig import FORMAT, INTERPOLATIONS, SUPPORTED_VERSIONS, VERSION, Edit, Key, Rig, Toon
 from . import rig_name
 from . import safe_identifier, unique_identifiers
 
@@ -139,7 +142,9 @@ def export_usd(
     _attr(root, "up", T.Token, rig.up)
     _attr(root, "pivot", T.Double3, Gf.Vec3d(*rig.pivot))
     _attr(root, "drive", T.Token, rig.drive)
-    _attr(root, "kappa", T.Double, float(rig.kappa))
+    _attr(root, "interpolation", T.Token, rig.interpolation)
+    if rig.interpolation == "spherical-gaussian":
+        _attr(root, "kappa", T.Double, float(rig.kappa))
     if rig.mesh_path is not None:
         mp = rig.mesh_path
         if os.path.isabs(mp):
@@ -260,8 +265,19 @@ def read_usd_rig(path: str | os.PathLike[str]) -> Rig:
     if not root or _get(root, "format") != FORMAT:
         raise ShadingRigError(f"{path}: not a Shading Rig stage (no default prim with {NS}:format = {FORMAT!r})")
     version = _get(root, "version")
-    if version != VERSION:
-        raise ShadingRigError(f"{path}: Shading Rig version {version} is not supported (this shadingrig reads {VERSION})")
+    if version not in SUPPORTED_VERSIONS:
+        raise ShadingRigError(
+            f"{path}: Shading Rig version {version} is not supported (this shadingrig reads "
+            + ", ".join(str(v) for v in SUPPORTED_VERSIONS) + ")"
+        )
+    # stages written before MODEL.md version 2 have no interpolation: theirs is the spherical-Gaussian blend
+    interpolation = str(_get(root, "interpolation", "spherical-gaussian"))
+    if interpolation not in INTERPOLATIONS:
+        raise ShadingRigError(
+            f"{path}: {NS}:interpolation {interpolation!r} is unknown: use " + " or ".join(map(repr, INTERPOLATIONS))
+        )
+    if version == 1 and interpolation == "linear":
+        raise ShadingRigError(f'{path}: {NS}:interpolation "linear" is a version 2 rule, but the stage says version 1')
     drive = str(_get(root, "drive", "light"))
     mesh_path = _get(root, "meshPath")
     if mesh_path is not None:
@@ -332,6 +348,7 @@ def read_usd_rig(path: str | os.PathLike[str]) -> Rig:
         up=str(_get(root, "up", "Y")),  # type: ignore[arg-type]
         toon=toon,
         kappa=float(_get(root, "kappa", 10.0)),
+        interpolation=interpolation,  # type: ignore[arg-type]
         drive=drive,  # type: ignore[arg-type]
         name=_get(root, "name"),
         fit=None if fit is None else json.loads(fit),

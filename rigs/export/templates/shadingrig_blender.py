@@ -6,7 +6,8 @@ A self-contained Blender add-on (Blender 4.1 or newer; made and tested with
 from Preferences > Add-ons > Install from Disk, then use File > Import >
 Shading Rig (.json) and File > Export > Shading Rig (.json).
 
-What an import builds (MODEL.md version 1 of shadingrig, in nodes):
+It reads rig files of versions 1 and 2 and writes version 2. What an import
+builds (MODEL.md version 2 of shadingrig, in nodes):
 
 - the mesh, read from its OBJ file, carrying the rig-space-to-Blender
   transform ``(x, y, z) -> (x, -z, y)`` for a Y-up rig (identity for a Z-up
@@ -18,7 +19,10 @@ What an import builds (MODEL.md version 1 of shadingrig, in nodes):
   parameters; for a rig driven by frame the edit's empty is keyframed instead;
 - the rig's toon parameters as custom properties of the mesh object;
 - a sun lamp and a material whose node tree computes the rig's field
-  ``S = n.L + sum_i B_i`` and its toon bands, for Cycles and EEVEE. Every
+  ``S = n.L + sum_i B_i`` and its toon bands, for Cycles and EEVEE, each
+  edit's keys blended by the rig's ``interpolation`` (version 2's "linear"
+  blend, its plan computed here by a copy of shadingrig's rigs/_blend.py, or
+  version 1's spherical-Gaussian one) from the sun's direction. Every
   value the nodes use is read by drivers of type SUM with one single-property
   variable each (no scripted expressions, so the file needs no auto-run
   Python): the sun's +Z axis, the empties' positions and their custom
@@ -39,23 +43,31 @@ by the light's index), ``--frame F``, ``--engine cycles|eevee``, ``--samples N``
 bl_info = {
     "name": "Shading Rig",
     "author": "shadingrig",
-    "version": (1, 0, 0),
+    "version": (2, 0, 0),
     "blender": (4, 1, 0),
     "location": "File > Import > Shading Rig (.json); File > Export > Shading Rig (.json)",
     "description": "Import a shadingrig rig and its mesh with a live toon material; write artist tweaks back to the rig",
     "category": "Import-Export",
 }
 
+import itertools
 import json
 import math
 import os
 import sys
 
 import bpy
+import numpy as np
 from mathutils import Matrix, Vector
 
-MODEL_VERSION = 1
-"""The version of shadingrig's MODEL.md that the nodes compute."""
+MODEL_VERSION = 2
+"""The version of shadingrig's MODEL.md that the nodes compute, and of the rig files the add-on writes."""
+
+READ_VERSIONS = (1, 2)
+"""Rig file versions the add-on reads: version 1 files keep their spherical-Gaussian key blend."""
+
+INTERPOLATIONS = ("linear", "spherical-gaussian")
+"""MODEL.md's key blends over light: version 2's piecewise-linear one (its default) and version 1's."""
 
 K_W = 10.0
 """MODEL.md's warp constant."""
@@ -122,7 +134,7 @@ class ShadingRigError(Exception):
 
 
 # --------------------------------------------------------------------------------------
-# Reading rigs (the rules of shadingrig's rig format, version 1, without its schema)
+# Reading rigs (the rules of shadingrig's rig format, versions 1 and 2, without its schema)
 # --------------------------------------------------------------------------------------
 
 
@@ -164,8 +176,17 @@ def read_rig(path, bounds=None):
         raise ShadingRigError(f"{path}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
     if not isinstance(raw, dict) or raw.get("format") != "shadingrig.rig":
         raise ShadingRigError(f'{path}: "format" must be "shadingrig.rig": is this a shadingrig rig file?')
-    if raw.get("version") != MODEL_VERSION:
-        raise ShadingRigError(f"{path}: rig version {raw.get('version')!r}; this add-on reads version {MODEL_VERSION}")
+    version = raw.get("version")
+    if version not in READ_VERSIONS or isinstance(version, bool):
+        raise ShadingRigError(f"{path}: rig version {version!r}; this add-on reads versions "
+                              + ", ".join(map(str, READ_VERSIONS)))
+    interp = raw.get("interpolation") or {}
+    kind = interp.get("kind", "spherical-gaussian" if version == 1 else "linear")
+    if kind not in INTERPOLATIONS:
+        raise ShadingRigError(f'{path}: interpolation.kind must be "linear" or "spherical-gaussian", got {kind!r}')
+    if version == 1 and kind == "linear":
+        raise ShadingRigError(f'{path}: interpolation.kind "linear" is a version 2 rule: set "version": 2, '
+                              'or use "spherical-gaussian"')
     up = raw.get("up", "Y")
     if up not in UP_AXES:
         raise ShadingRigError(f'{path}: up must be "Y" or "Z", got {up!r}')
@@ -203,6 +224,11 @@ def read_rig(path, bounds=None):
             keys.append(key)
         if not keys:
             raise ShadingRigError(f"{path}: edits[{i}] has no keys")
+        if drive == "light" and kind == "linear" and len(keys) > 1:
+            try:
+                blend_plan([k["light"] for k in keys])
+            except ValueError as err:
+                raise ShadingRigError(f"{path}: edits[{i}].keys: {err}") from None
         edits.append(
             {
                 "name": str(e["name"]),
@@ -212,7 +238,6 @@ def read_rig(path, bounds=None):
                 "keys": keys,
             }
         )
-    interp = raw.get("interpolation") or {}
     rig = {
         "name": raw.get("name"),
         "mesh": dict(raw.get("mesh") or {}),
@@ -220,11 +245,218 @@ def read_rig(path, bounds=None):
         "pivot": pivot,
         "toon": toon,
         "kappa": float(interp.get("sharpness", 10.0)),
+        "interpolation": kind,
         "drive": drive,
         "edits": edits,
         "fit": raw.get("fit"),
     }
     return rig, raw
+
+
+# --------------------------------------------------------------------------------------
+# The key blend over light (MODEL.md version 2, "linear")
+# --------------------------------------------------------------------------------------
+
+# >>> blend: MODEL.md version 2's "linear" key blend: shadingrig's rigs/_blend.py, copied verbatim from its
+# first constant to its end (Blender ships NumPy). tests/test_export_blender.py holds the copy identical to
+# rigs/_blend.py, in source and in behaviour: change the two together.
+
+MAX_SPREAD_DEG = 150.0
+"""Every key light must be within this angle of the keys' mean direction (``L_k·c ≥ cos 150°``)."""
+_INSIDE_TOL = 1e-9
+_DEGENERATE = 1e-10
+
+
+def blend_plan(key_lights):
+    """The blend's structure for unit key lights ``(K, 3)``: a dict of plain lists (JSON-ready).
+
+    **Returns:** ``{"centre": c (3), "points": X (K, 3), "triangles": [[i, j, k], ...],
+    "inverses": [3 × 3 row-major per triangle], "segments": [[a, b], ...]}``.
+
+    Raises ``ValueError`` (the message says what to do) for keys spread more than
+    ``MAX_SPREAD_DEG`` from their mean direction or two keys with one light.
+    """
+    lk = np.asarray(key_lights, dtype=np.float64).reshape(-1, 3)
+    k = len(lk)
+    if k == 0:
+        raise ValueError("no keys to blend")
+    s = lk.sum(axis=0)
+    norm = float(np.linalg.norm(s))
+    cos_max = math.cos(math.radians(MAX_SPREAD_DEG))
+    c = s / norm if norm > 1e-9 else lk[0]
+    dots = lk @ c
+    if k > 1 and (norm <= 1e-6 or float(np.min(dots)) < cos_max - 1e-12):
+        worst = math.degrees(math.acos(max(-1.0, min(1.0, float(np.min(dots))))))
+        raise ValueError(
+            f"key lights spread {worst:.0f}° from their mean direction: the linear blend needs every key "
+            f"within {MAX_SPREAD_DEG:.0f}° of it (keys all round the character: give this edit the keys of one side, "
+            f"and another edit the others)"
+        )
+    pts = plan_point({"centre": c.tolist()}, lk)
+    e1, e2 = _plane_basis(c)
+    uv = np.stack([(pts - c) @ e1, (pts - c) @ e2], axis=1)
+    for i, j in itertools.combinations(range(k), 2):
+        if float(np.hypot(*(uv[i] - uv[j]))) < 1e-9:
+            raise ValueError(f"keys {i} and {j} share a light: keys that share a light must be one key")
+    tris = _delaunay(uv) if k >= 3 else []
+    if tris:
+        count: dict[tuple[int, int], int] = {}
+        for t in tris:
+            for a, b in ((t[0], t[1]), (t[1], t[2]), (t[0], t[2])):
+                e = (min(a, b), max(a, b))
+                count[e] = count.get(e, 0) + 1
+        segs = sorted(e for e, n in count.items() if n == 1)
+    elif k >= 2:
+        # collinear: neighbours along the line's main direction
+        d = uv[np.argmax(np.hypot(*(uv - uv[0]).T))] - uv[0]
+        order = [int(i) for i in np.argsort(uv @ d, kind="stable")]
+        segs = [sorted((order[i], order[i + 1])) for i in range(k - 1)]
+    else:
+        segs = []
+    inverses = [np.linalg.inv(np.stack([pts[i], pts[j], pts[kk]], axis=1)).reshape(-1).tolist() for i, j, kk in tris]
+    return {
+        "centre": c.tolist(),
+        "points": pts.tolist(),
+        "triangles": [list(t) for t in tris],
+        "inverses": inverses,
+        "segments": [list(sg) for sg in segs],
+    }
+
+
+def plan_point(plan, light):
+    """``x(L)`` for unit lights ``(*batch, 3)`` (see the module docstring)."""
+    c = np.asarray(plan["centre"], dtype=np.float64)
+    L = np.asarray(light, dtype=np.float64)
+    d = L @ c
+    tang = L - d[..., None] * c
+    s = np.linalg.norm(tang, axis=-1)
+    theta = np.arctan2(s, d)
+    return c + (theta / np.maximum(s, 1e-12))[..., None] * tang
+
+
+def plan_weights(plan, light):
+    """Weights ``(*batch, K)`` of the keys at unit lights ``(*batch, 3)``."""
+    pts = np.asarray(plan["points"], dtype=np.float64)
+    k = len(pts)
+    L = np.asarray(light, dtype=np.float64)
+    batch = L.shape[:-1]
+    flat = L.reshape(-1, 3)
+    out = np.zeros((len(flat), k))
+    if k == 1:
+        out[:, 0] = 1.0
+        return out.reshape(batch + (k,))
+    xs = plan_point(plan, flat)
+    tris = plan["triangles"]
+    invs = [np.asarray(m, dtype=np.float64).reshape(3, 3) for m in plan["inverses"]]
+    segs = plan["segments"]
+    for n, x in enumerate(xs):
+        done = False
+        for t, m in zip(tris, invs):
+            b = m @ x
+            if float(np.min(b)) >= -_INSIDE_TOL:
+                b = np.clip(b, 0.0, None)
+                out[n, t] = b / float(np.sum(b))
+                done = True
+                break
+        if done:
+            continue
+        best = None
+        for a, bb in segs:
+            pa, pb = pts[a], pts[bb]
+            ab = pb - pa
+            tt = min(1.0, max(0.0, float((x - pa) @ ab) / float(ab @ ab)))
+            dist = float(np.sum((x - (pa + tt * ab)) ** 2))
+            if best is None or dist < best[0] - 1e-15:
+                best = (dist, a, bb, tt)
+        _, a, bb, tt = best  # type: ignore[misc]
+        out[n, a] += 1.0 - tt
+        out[n, bb] += tt
+    return out.reshape(batch + (k,))
+
+
+def blend_positions(positions, pivot, weights):
+    """Locators blended about their pivot: distance and direction separately.
+
+    ``p(L) = p_o + (Σ w_k r_k) · normalize(Σ w_k u_k)`` with ``r_k = |p_k − p_o|``
+    and ``u_k = (p_k − p_o) / r_k``: a locator moving round the head stays on
+    its shell instead of cutting the chord. Where ``|Σ w_k u_k| < 1e-6``
+    (opposite locators) the Cartesian mean ``Σ w_k p_k`` is used.
+
+    **Arguments:** ``positions (K, 3)``, ``pivot (3,)``, ``weights (*batch, K)``.
+    **Returns:** ``(*batch, 3)``.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    po = np.asarray(pivot, dtype=np.float64)
+    w = np.asarray(weights, dtype=np.float64)
+    rel = p - po
+    r = np.linalg.norm(rel, axis=-1)
+    u = rel / np.maximum(r, 1e-300)[:, None]
+    su = w @ u
+    nu = np.linalg.norm(su, axis=-1, keepdims=True)
+    polar = po + (w @ r)[..., None] * su / np.maximum(nu, 1e-300)
+    return np.where(nu > 1e-6, polar, w @ p)
+
+
+def _plane_basis(c):
+    a = np.zeros(3)
+    a[int(np.argmin(np.abs(c)))] = 1.0
+    e1 = np.cross(a, c)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(c, e1)
+
+
+def _orient(a, b, c) -> float:
+    return float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+
+def _in_circle(a, b, c, d) -> float:
+    """> 0 when ``d`` is strictly inside the circle through ``a, b, c`` (counter-clockwise)."""
+    m = np.array([[p[0] - d[0], p[1] - d[1], (p[0] - d[0]) ** 2 + (p[1] - d[1]) ** 2] for p in (a, b, c)])
+    return float(np.linalg.det(m))
+
+
+def _overlap(t1, t2) -> bool:
+    """Whether two triangles' interiors intersect (separating axis test, a small tolerance)."""
+    for tri in (t1, t2):
+        for i in range(3):
+            p, q = tri[i], tri[(i + 1) % 3]
+            nrm = np.array([q[1] - p[1], p[0] - q[0]])
+            s = float(np.linalg.norm(nrm))
+            if s == 0.0:
+                continue
+            nrm = nrm / s
+            a = [float(v @ nrm) for v in t1]
+            b = [float(v @ nrm) for v in t2]
+            if max(a) <= min(b) + 1e-9 or max(b) <= min(a) + 1e-9:
+                return False
+    return True
+
+
+def _delaunay(uv):
+    """Delaunay triangles of 2-D points, deterministic: triples in index order, each kept when its
+    circumcircle holds no other point (relative tolerance) and it overlaps no triangle kept before
+    (cocircular points: the first triangles in index order win). Collinear points: no triangle."""
+    k = len(uv)
+    scale = max(1e-12, float(np.max(np.abs(uv - uv.mean(axis=0)))))
+    tris: list[list[int]] = []
+    for i, j, m in itertools.combinations(range(k), 3):
+        a, b, c = uv[i], uv[j], uv[m]
+        o = _orient(a, b, c)
+        if abs(o) <= _DEGENERATE * scale * scale:
+            continue
+        if o < 0:
+            b, c = c, b
+        tol = 1e-9 * scale ** 4
+        if any(_in_circle(a, b, c, uv[n]) > tol for n in range(k) if n not in (i, j, m)):
+            continue
+        tri = [uv[i], uv[j], uv[m]]
+        if any(_overlap(tri, [uv[x] for x in t]) for t in tris):
+            continue
+        tris.append([i, j, m])
+    return tris
+
+
+# <<< blend
 
 
 # --------------------------------------------------------------------------------------
@@ -794,7 +1026,10 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True):
     _set_prop(obj, "up", rig["up"], "The rig's up axis (Y: the object carries (x, y, z) -> (x, -z, y))")
     _set_prop(obj, "drive", rig["drive"], '"light": keys blend by the sun\'s direction; "frame": keys are keyframes')
     _set_prop(obj, "pivot", [float(x) for x in rig["pivot"]], "The rig pivot (default origin locator), rig space")
-    _set_prop(obj, "kappa", float(rig["kappa"]), "Key interpolation sharpness over light", 1e-6, 1e6)
+    _set_prop(obj, "interpolation", rig["interpolation"],
+              'Key blend over light: "linear" (MODEL.md version 2) or "spherical-gaussian" (version 1, with kappa)')
+    if rig["interpolation"] == "spherical-gaussian":
+        _set_prop(obj, "kappa", float(rig["kappa"]), "Key interpolation sharpness over light", 1e-6, 1e6)
     t = rig["toon"]
     _set_prop(obj, "shadow_threshold", float(t["shadow_threshold"]), "Shadow where S <= this", -10.0, 10.0)
     hon = t["highlight_threshold"] is not None
@@ -884,6 +1119,141 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True):
     return obj
 
 
+def linear_weights(nb, L, plan):
+    """Nodes for MODEL.md version 2's weights of the keys at the light ``L`` (a socket): a list of K sockets.
+
+    ``x(L) = c + atan2(|t|, L.c) t / |t|`` with ``t = L - (L.c) c``; per triangle the three dot
+    products of ``x`` with its inverse's rows (barycentric coordinates), inside where all are
+    >= -1e-9, the first inside one selected; where none is, the nearest boundary segment (the first
+    of equally near ones) by ``t = clamp((x - X_a).(X_b - X_a) / |X_b - X_a|^2, 0, 1)``. The
+    plan's numbers are constants of the nodes; the weights are the same at every pixel.
+    """
+    k = len(plan["points"])
+    c = tuple(plan["centre"])
+    pts = [tuple(p) for p in plan["points"]]
+    dc = nb.dot(L, c)
+    t = nb.vsub(L, nb.vscale(c, dc))
+    sl = nb.vmath("LENGTH", t)
+    x = nb.vadd(c, nb.vscale(t, nb.div(nb.math("ARCTAN2", sl, dc), nb.math("MAXIMUM", sl, 1e-12))))
+    w = [None] * k
+
+    def acc(i, term):
+        w[i] = term if w[i] is None else nb.add(w[i], term)
+
+    def one(v):
+        return isinstance(v, float) and v == 1.0
+
+    def times(a, b):
+        return b if one(a) else a if one(b) else nb.mul(a, b)
+
+    none = 1.0  # no triangle holds x (yet)
+    for tri, inv in zip(plan["triangles"], plan["inverses"]):
+        b = [nb.dot(x, tuple(inv[3 * r: 3 * r + 3])) for r in range(3)]
+        inside = nb.sub(1.0, nb.math("LESS_THAN", nb.math("MINIMUM", nb.math("MINIMUM", b[0], b[1]), b[2]), -1e-9))
+        sel = times(inside, none)
+        none = nb.sub(none, sel)
+        bc = [nb.math("MAXIMUM", v, 0.0) for v in b]
+        total = nb.add(nb.add(bc[0], bc[1]), bc[2])
+        for i, v in zip(tri, bc):
+            acc(i, nb.mul(sel, nb.div(v, total)))
+    segs = plan["segments"]
+    ds, ts = [], []
+    for a, bb in segs:
+        ab = tuple(pts[bb][i] - pts[a][i] for i in range(3))
+        tt = nb.math("DIVIDE", nb.dot(nb.vsub(x, pts[a]), ab), sum(v * v for v in ab), clamp=True)
+        off = nb.vsub(x, nb.vadd(pts[a], nb.vscale(ab, tt)))
+        ds.append(nb.dot(off, off))
+        ts.append(tt)
+    nearest = ds[0] if ds else None
+    for d in ds[1:]:
+        nearest = nb.math("MINIMUM", nearest, d)
+    left = 1.0  # no segment chosen yet
+    for (a, bb), d, tt in zip(segs, ds, ts):
+        if len(segs) == 1:
+            sel = 1.0
+        else:  # the first segment as near as the nearest
+            sel = times(nb.sub(1.0, nb.math("GREATER_THAN", d, nearest)), left)
+            left = nb.sub(left, sel)
+        g = times(sel, none)
+        acc(a, nb.sub(1.0, tt) if one(g) else nb.sub(g, nb.mul(g, tt)))
+        acc(bb, times(g, tt))
+    return [0.0 if v is None else v for v in w]
+
+
+def _weighted_sum(nb, values, weights):
+    """``sum_k w_k v_k`` for float sockets (constant-zero weights left out)."""
+    acc = None
+    for v, wk in zip(values, weights):
+        if isinstance(wk, float) and wk == 0.0:
+            continue
+        acc = nb.mul(v, wk) if acc is None else nb.madd(v, wk, acc)
+    return 0.0 if acc is None else acc
+
+
+def blend_about_pivot(nb, positions, pivot, weights):
+    """MODEL.md version 2's locator blend: ``p_o + (sum w_k r_k) normalize(sum w_k u_k)``, the Cartesian
+    mean where ``|sum w_k u_k| < 1e-6``."""
+    su = sr = cart = None
+    for p, wk in zip(positions, weights):
+        if isinstance(wk, float) and wk == 0.0:
+            continue
+        rel = nb.vsub(p, pivot)
+        u = nb.normalize(rel)
+        r = nb.vmath("LENGTH", rel)
+        su = nb.vscale(u, wk) if su is None else nb.vmath("MULTIPLY_ADD", u, wk, su)
+        sr = nb.mul(r, wk) if sr is None else nb.madd(r, wk, sr)
+        cart = nb.vscale(p, wk) if cart is None else nb.vmath("MULTIPLY_ADD", p, wk, cart)
+    if su is None:
+        return positions[0]
+    polar = nb.vadd(pivot, nb.vscale(nb.normalize(su), sr))
+    return nb.mix(nb.math("GREATER_THAN", nb.vmath("LENGTH", su), 1e-6), cart, polar, "VECTOR")
+
+
+def weights_group(name, plan):
+    """A node group ``L -> w0 .. w{K-1}``: one edit's MODEL.md version 2 weights, its plan's numbers inside."""
+    g = bpy.data.node_groups.new(name, "ShaderNodeTree")
+    g.interface.new_socket("L", in_out="INPUT", socket_type="NodeSocketVector")
+    k = len(plan["points"])
+    for i in range(k):
+        g.interface.new_socket(f"w{i}", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    nb = Nodes(g)
+    gin = nb.node("NodeGroupInput")
+    gout = nb.node("NodeGroupOutput")
+    for i, w in enumerate(linear_weights(nb, gin.outputs["L"], plan)):
+        nb._set(gout.inputs[f"w{i}"], w)
+    _layout(g)
+    return g
+
+
+def key_blend_group(k):
+    """The node group blending ``k`` keys by weights ``w0 ..``: every scalar as ``sum_k w_k P_k``, the
+    locator about ``pivot`` (MODEL.md version 2). Built once per file for each number of keys."""
+    name = f"ShadingRig Key Blend v{MODEL_VERSION} ({k} keys)"
+    g = bpy.data.node_groups.get(name)
+    if g is not None:
+        return g
+    g = bpy.data.node_groups.new(name, "ShaderNodeTree")
+    g.interface.new_socket("pivot", in_out="INPUT", socket_type="NodeSocketVector")
+    for i in range(k):
+        g.interface.new_socket(f"w{i}", in_out="INPUT", socket_type="NodeSocketFloat")
+        g.interface.new_socket(f"position{i}", in_out="INPUT", socket_type="NodeSocketVector")
+        for pname in KEY_SCALARS:
+            g.interface.new_socket(f"{pname}{i}", in_out="INPUT", socket_type="NodeSocketFloat")
+    g.interface.new_socket("position", in_out="OUTPUT", socket_type="NodeSocketVector")
+    for pname in KEY_SCALARS:
+        g.interface.new_socket(pname, in_out="OUTPUT", socket_type="NodeSocketFloat")
+    nb = Nodes(g)
+    gin = nb.node("NodeGroupInput")
+    gout = nb.node("NodeGroupOutput")
+    w = [gin.outputs[f"w{i}"] for i in range(k)]
+    for pname in KEY_SCALARS:
+        nb._set(gout.inputs[pname], _weighted_sum(nb, [gin.outputs[f"{pname}{i}"] for i in range(k)], w))
+    nb._set(gout.inputs["position"],
+            blend_about_pivot(nb, [gin.outputs[f"position{i}"] for i in range(k)], gin.outputs["pivot"], w))
+    _layout(g)
+    return g
+
+
 def build_material(name, obj, sun, rig, empties):
     """The material computing MODEL.md: base term, every edit, key blend, toon bands, colours."""
     mat = bpy.data.materials.new(f"{name} ShadingRig")
@@ -901,23 +1271,43 @@ def build_material(name, obj, sun, rig, empties):
     V = nb.normalize(nb.transform(geo.outputs["Incoming"], "VECTOR"))
     L = nb.normalize(nb.transform(sun_vector(nb, sun), "VECTOR"))
     S = nb.dot(N, L)  # base term D = n . L
-    kappa = driven_value(nb, obj, '["kappa"]', "kappa", rig["kappa"])
+    linear = rig["interpolation"] == "linear"
+    multi = rig["drive"] == "light" and any(len(e["keys"]) > 1 for e in rig["edits"])
+    kappa = driven_value(nb, obj, '["kappa"]', "kappa", rig["kappa"]) if multi and not linear else None
     up, fwd = UP_AXES[rig["up"]], FORWARD_AXES[rig["up"]]
 
     for ei, (e, objs) in enumerate(zip(rig["edits"], empties)):
         tag = e["name"]
         head = objs[0]
+        pivot = driven_vector(nb, head, '["pivot"]', f"{tag} pivot", head["pivot"])
         per_key = []
         for ki, emp in enumerate(objs):
             key = e["keys"][ki]
             vals = {"position": empty_position(nb, emp, obj, f"{tag} k{ki} position")}
             for pname in KEY_SCALARS:
                 vals[pname] = driven_value(nb, emp, f'["{pname}"]', f"{tag} k{ki} {pname}", key[pname])
-            if rig["drive"] == "light" and len(objs) > 1:
+            if rig["drive"] == "light" and len(objs) > 1 and not linear:
                 vals["light"] = nb.normalize(driven_vector(nb, emp, '["light"]', f"{tag} k{ki} light", key["light"]))
             per_key.append(vals)
         if len(per_key) == 1:
             params = per_key[0]
+        elif linear:
+            # MODEL.md version 2: the weights of x(L) in the key lights' triangulation (the plan baked into a
+            # group of this edit's own), then the keys blended by them (a group shared by edits with as many keys)
+            wnode = nb.node("ShaderNodeGroup", f"{tag} weights")
+            wnode.node_tree = weights_group(f"ShadingRig Weights {mat.name}: {tag}",
+                                            blend_plan([k["light"] for k in e["keys"]]))
+            wnode.name = f"{tag} weights"
+            nb._set(wnode.inputs["L"], L)
+            bnode = nb.node("ShaderNodeGroup", f"{tag} key blend")
+            bnode.node_tree = key_blend_group(len(per_key))
+            bnode.name = f"{tag} key blend"
+            nb._set(bnode.inputs["pivot"], pivot)
+            for ki, k in enumerate(per_key):
+                nb._set(bnode.inputs[f"w{ki}"], wnode.outputs[f"w{ki}"])
+                for pname in ("position",) + KEY_SCALARS:
+                    nb._set(bnode.inputs[f"{pname}{ki}"], k[pname])
+            params = {pname: bnode.outputs[pname] for pname in ("position",) + KEY_SCALARS}
         else:
             # w_k = exp(kappa (L.L_k - 1)) / sum_j exp(kappa (L.L_j - 1)), largest exponent subtracted
             ex = [nb.mul(kappa, nb.sub(nb.dot(L, k["light"]), 1.0)) for k in per_key]
@@ -948,7 +1338,7 @@ def build_material(name, obj, sun, rig, empties):
         nb._set(gnode.inputs["L"], L)
         nb._set(gnode.inputs["up"], up)
         nb._set(gnode.inputs["forward"], fwd)
-        nb._set(gnode.inputs["pivot"], driven_vector(nb, head, '["pivot"]', f"{tag} pivot", head["pivot"]))
+        nb._set(gnode.inputs["pivot"], pivot)
         nb._set(gnode.inputs["light_projection"], driven_value(nb, head, '["light_projection"]', f"{tag} light_projection",
                                                              float(bool(head["light_projection"]))))
         for pname, sock in params.items():
@@ -1064,7 +1454,11 @@ def rig_dict(obj, base_dir=None):
         "highlight_intensity": float(obj["highlight_intensity"]),
         "outline_color": [float(x) for x in obj["outline_color"]],
     }
-    out["interpolation"] = {"kind": "spherical-gaussian", "sharpness": float(obj["kappa"])}
+    kind = obj.get("interpolation", "spherical-gaussian")  # files of the version 1 add-on: its only blend
+    if kind == "linear":
+        out["interpolation"] = {"kind": "linear"}
+    else:
+        out["interpolation"] = {"kind": "spherical-gaussian", "sharpness": float(obj.get("kappa", 10.0))}
     drive_mode = obj["drive"]
     out["drive"] = drive_mode
 
