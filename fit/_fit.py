@@ -42,7 +42,7 @@ from ._init import HIGHLIGHT, LIT, SHADOW, View, group_regions, regions, seed_gr
 from ._params import DEFAULT_FREE, PARAM_NAMES, Scale, anchor_frames, check_free, pack, params_to_numpy, unpack
 from ._residual import Coupling, Fixed, KeyData, coupling_features
 from ._shell import make_shell
-from ._solve import DEFAULT_SCHEDULE, Stage, StageResult, enable_compilation_cache, hard_field, run_stage
+from ._solve import DEFAULT_SCHEDULE, Stage, StageResult, block_hard_field, enable_compilation_cache, hard_field, run_stage
 from ._sweep import neighbour_pairs
 
 Progress = Callable[[dict[str, Any]], None]
@@ -186,8 +186,8 @@ def _build_level(mesh: Mesh, key: KeySpec, f: int, backend: str, cast: bool, cac
     )
 
 
-def _key_data(level: _Level, light: np.ndarray, up: str, base_extra: np.ndarray, nb: int) -> KeyData:
-    """One key's pixels at one level, padded to ``nb`` (no leading key axis)."""
+def _key_data(level: _Level, light: np.ndarray, up: str, base_extra: np.ndarray, nb: int, care: float = 1.0) -> KeyData:
+    """One row group's pixels at one level, padded to ``nb`` (no leading axis; ``partner`` set at solve time)."""
     n_real = len(level.p)
     pad = nb - n_real
     dt = jnp.result_type(float)
@@ -200,7 +200,7 @@ def _key_data(level: _Level, light: np.ndarray, up: str, base_extra: np.ndarray,
         width = [(0, pad)] + [(0, 0)] * (a.ndim - 1)
         return np.pad(a, width, constant_values=fill)
 
-    weight = np.ones(n_real)
+    weight = np.full(n_real, float(care))
     n_pad = padded(level.n)
     if pad:
         n_pad[n_real:] = (0.0, 0.0, 1.0)
@@ -213,7 +213,47 @@ def _key_data(level: _Level, light: np.ndarray, up: str, base_extra: np.ndarray,
         light=jnp.asarray(light, dt),
         up=jnp.asarray(UP_AXES[up], dt),
         forward=jnp.asarray(FORWARD_AXES[up], dt),
+        partner=None,  # type: ignore[arg-type]
+        w_self=jnp.asarray(1.0, dt),
     )
+
+
+MID_WEIGHT = 0.5
+"""Care weight of the pixels painted alike at two neighbouring keys, at the light halfway between them."""
+
+
+def _same_camera(a: Camera, b: Camera) -> bool:
+    return (a.width, a.height, a.projection, a.fov, a.ortho_height) == (b.width, b.height, b.projection, b.fov, b.ortho_height) \
+        and all(np.allclose(x, y, atol=1e-9) for x, y in ((a.position, b.position), (a.target, b.target), (a.up, b.up)))
+
+
+def _midway(lights: Sequence[np.ndarray], k: int, l: int) -> np.ndarray:
+    """The light halfway between keys ``k`` and ``l`` in MODEL.md's blend plane (weights ½, ½ there)."""
+    from shadingrig.rigs._blend import blend_plan
+
+    plan = blend_plan(np.asarray(lights))
+    c = np.asarray(plan["centre"])
+    x = 0.5 * (np.asarray(plan["points"][k]) + np.asarray(plan["points"][l])) - c
+    theta = float(np.linalg.norm(x))
+    if theta < 1e-12:
+        return c
+    L = math.cos(theta) * c + math.sin(theta) * x / theta
+    return L / np.linalg.norm(L)
+
+
+def _agreement(key_a: KeySpec, key_b: KeySpec, light: np.ndarray) -> KeySpec | None:
+    """The pixels painted alike under two keys (paintings of one camera), as a key at ``light``; None if none."""
+    paintings = []
+    for pa in key_a.paintings:
+        for pb in key_b.paintings:
+            if _same_camera(pa.camera, pb.camera) and pa.labels.shape == pb.labels.shape:
+                both = (pa.labels == pb.labels) & (pa.labels >= 0)
+                if both.any():
+                    paintings.append(Painting(pa.name, pa.camera, np.where(both, pa.labels, -1).astype(pa.labels.dtype)))
+                break
+    if not paintings:
+        return None
+    return KeySpec(f"{key_a.name}~{key_b.name}", np.asarray(light, np.float64), tuple(paintings))
 
 
 def _locked_field(locked: Sequence[dict[str, np.ndarray]], level: _Level, light: np.ndarray, up: str) -> np.ndarray:
@@ -250,8 +290,14 @@ def _rows_from_params(p: dict[str, np.ndarray], count: int) -> list[dict[str, An
 
 
 def _stack_keys(per_key: Sequence[KeyData]) -> KeyData:
-    """Per-key ``KeyData`` of one pixel count stacked on a leading key axis."""
-    return KeyData(*(jnp.stack(f) for f in zip(*per_key)))
+    """Row groups of one pixel count stacked on a leading axis (``partner`` left to the solve)."""
+    fields = {f: jnp.stack([getattr(d, f) for d in per_key]) for f in KeyData._fields if f != "partner"}
+    return KeyData(partner=None, **fields)  # type: ignore[arg-type]
+
+
+def _key_slice_one(data: KeyData, k: int) -> KeyData:
+    """Key ``k``'s own group, without the leading axis."""
+    return KeyData(*(None if f == "partner" else getattr(data, f)[k] for f in KeyData._fields))
 
 
 Rows = list[list[dict[str, Any]]]
@@ -300,6 +346,7 @@ class _RigSolver:
     locked: list[list[dict[str, np.ndarray]]]  # per key, the locked edits' values there
     cache: dict
     progress: Progress | None
+    locked_at: Callable[[np.ndarray], list[dict[str, np.ndarray]]] | None = None  # locked edits' values at any light
 
     def __post_init__(self) -> None:
         cast = self.toon.cast_shadows
@@ -316,19 +363,45 @@ class _RigSolver:
                 names = ", ".join(p.name for p in key.paintings)
                 raise ShadingRigError(f"key {key.name!r} ({names}) has no painted pixel on the mesh")
         self.data: list[KeyData] = []
+        nbs = [_bucket(max(len(lv[li].p) for lv in self.levels)) for li in range(self.n_levels)]
         for li in range(self.n_levels):
-            nb = _bucket(max(len(lv[li].p) for lv in self.levels))
             self.data.append(_stack_keys([
-                _key_data(lv[li], L, self.up, _locked_field(lk, lv[li], L, self.up), nb)
+                _key_data(lv[li], L, self.up, _locked_field(lk, lv[li], L, self.up), nbs[li])
                 for lv, L, lk in zip(self.levels, self.lights, self.locked)
             ]))
+        # in-between row groups: per key, the pixels painted alike with each neighbour, halfway to it
+        self.neighbours = _neighbours(self.lights)
+        self.mids: list[list[tuple[int, list[_Level], np.ndarray]]] = [[] for _ in self.keys]
+        if not cast and len(self.keys) > 1:
+            for k, nb in enumerate(self.neighbours):
+                for l, _ in nb:
+                    L = _midway(self.lights, k, l)
+                    agree = _agreement(self.keys[k], self.keys[l], L)
+                    if agree is None:
+                        continue
+                    lvls = [_build_level(self.mesh, agree, f, self.settings.backend, False, self.cache)
+                            for f in _level_factors(agree.paintings[0].camera.width, agree.paintings[0].camera.height)]
+                    if len(lvls) == self.n_levels and len(lvls[-1].p):
+                        self.mids[k].append((l, lvls, L))
+        self.blocks: list[list[KeyData]] = []  # [level][key]: the key's own group, then its in-between groups
+        for li in range(self.n_levels):
+            row = []
+            for k in range(self.K):
+                groups = [_key_slice_one(self.data[li], k)]
+                for l, lvls, L in self.mids[k]:
+                    locked_mid = self.locked_at(L) if self.locked_at is not None else []
+                    groups.append(_key_data(lvls[li], L, self.up, _locked_field(locked_mid, lvls[li], L, self.up), nbs[li],
+                                            care=MID_WEIGHT))
+                while len(groups) & (len(groups) - 1):
+                    groups.append(groups[0]._replace(weight=jnp.zeros_like(groups[0].weight)))
+                row.append(_stack_keys(groups))
+            self.blocks.append(row)
         self.pivot = np.asarray(self.mesh.centre, np.float64)
         dt = jnp.result_type(float)
         self.scale = Scale(jnp.asarray(self.pivot, dt), jnp.asarray(self.mesh.diagonal, dt), make_shell(self.mesh, self.pivot))
         self.free = check_free(self.settings.free)
         self.tau_s = self.toon.shadow_threshold
         self.tau_h = self.toon.highlight_threshold
-        self.neighbours = _neighbours(self.lights)
         self.iterations = 0
         self.converged = True
         self.stages: list[dict[str, Any]] = []
@@ -365,7 +438,7 @@ class _RigSolver:
         return out
 
     def _field_raw(self, raw: np.ndarray, fixed: Fixed) -> list[np.ndarray]:
-        s = hard_field(raw, fixed, self.data[-1], self.free, self.tau_h is not None)
+        s = hard_field(raw, fixed, self._keys_data(fixed), self.free, self.tau_h is not None)
         return [s[k, : self.n_full[k]] for k in range(self.K)]
 
     def fields(self, rows: Rows, anchors: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -386,7 +459,10 @@ class _RigSolver:
         return float(np.mean(self.wrong_fractions(self.fields(rows, anchors))))
 
     def _score_raw(self, raw: np.ndarray, fixed: Fixed) -> float:
-        return float(np.mean(self.wrong_fractions(self._field_raw(raw, fixed))))
+        """Mean wrong fraction over the keys, plus half the mean over the in-between groups."""
+        keys = float(np.mean(self.wrong_fractions(self._field_raw(raw, fixed))))
+        mids = self._mid_wrong(raw, fixed)
+        return keys + (0.5 * float(np.mean(mids)) if mids else 0.0)
 
     def views(self, k: int, field: np.ndarray) -> list[View]:
         lv = self.levels[k][-1]
@@ -433,62 +509,132 @@ class _RigSolver:
         feats = np.asarray(_features(jnp.asarray(raw, jnp.result_type(float)), self.free)) if nb else None
         return _coupling_for([feats[j] for j, _ in nb] if nb else [], [w for _, w in nb], raw.shape[1:])
 
-    def _working_set(self, raw_k: np.ndarray, fixed_k: Fixed, k: int) -> KeyData:
-        """The full-size pixels key ``k``'s block solves on: all of them, or the ``M`` nearest the thresholds.
+    def _partners(self, raw: np.ndarray, fixed: Fixed, k: int) -> tuple[Any, np.ndarray]:
+        """Key ``k``'s block's row-group partners: its own start values for its own group (weight 1),
+        each neighbour's current values for the groups halfway to it (weight ½), padding as its own."""
+        dt = jnp.result_type(float)
+        own = type(fixed.params)(*(x[k] for x in fixed.params))
+        parts, ws = [own], [1.0]
+        for l, _, _ in self.mids[k]:
+            params_l = type(fixed.params)(*(x[l] for x in fixed.params))
+            parts.append(unpack(jnp.asarray(raw[l], dt), params_l, fixed.anchor, self.free, self.scale))
+            ws.append(0.5)
+        g = self.blocks[0][k].w_self.shape[0]
+        parts += [own] * (g - len(parts))
+        ws += [1.0] * (g - len(ws))
+        stacked = type(fixed.params)(*(jnp.stack(f) for f in zip(*parts)))
+        return stacked, np.asarray(ws)
+
+    def _block_data(self, raw: np.ndarray, fixed: Fixed, k: int, level: int) -> KeyData:
+        partner, ws = self._partners(raw, fixed, k)
+        d = self.blocks[level][k]
+        return d._replace(partner=partner, w_self=jnp.asarray(ws, d.base.dtype))
+
+    def _keys_data(self, fixed: Fixed) -> KeyData:
+        """Every key's own pixels at full size, each key's edits playing its own values (for scoring)."""
+        d = self.data[-1]
+        return d._replace(partner=fixed.params, w_self=jnp.ones(self.K, d.base.dtype))
+
+    def _mid_wrong(self, raw: np.ndarray, fixed: Fixed) -> list[float]:
+        """The wrong fraction of every in-between row group (pixels painted alike at two keys, halfway between)."""
+        out = []
+        for k in range(self.K):
+            if not self.mids[k]:
+                continue
+            d = self._block_data(raw, fixed, k, self.n_levels - 1)
+            s = block_hard_field(raw[k : k + 1], self._block(fixed, k), d, self.free, self.tau_h is not None)
+            for g, (_, lvls, _) in enumerate(self.mids[k], start=1):
+                n = len(lvls[-1].p)
+                out.append(float(np.mean(_hard_labels(s[g, :n], self.tau_s, self.tau_h) != lvls[-1].label)))
+        return out
+
+    def _working_set(self, data: KeyData, s: np.ndarray, k: int) -> KeyData:
+        """The full-size pixels key ``k``'s block solves on: in each row group the ``M`` nearest the thresholds.
 
         A hinge pixel on the right side of its threshold by more than the margin has residual 0 and a
         zero Jacobian row: it costs the solve time and tells it nothing. Above ``WORKING_SET_MIN``
-        pixels, a full-size stage therefore solves on the ``M = bucket(N / 4)`` pixels with the
-        smallest signed distance ``d`` to their tone's band (wrong pixels first, then those nearest a
-        threshold), ``d = y (S − τ_s)`` with ``y = −1`` painted shadow, ``+1`` lit (and the highlight
-        band's side with three tones). Near an answer 3–18 % of the pixels have ``d < 0.1`` (measured
-        on model cases at 256²), so the quarter nearest covers every pixel a stage can flip. Weights are
-        scaled by ``√(M / N)`` so the cost is the full problem's, pixel for pixel; every stage's result
-        is still judged on all pixels.
+        pixels, a full-size stage therefore solves on the ``M = bucket(N / 4)`` pixels (``N`` the key's
+        own) of each row group with the smallest signed distance ``d`` to their tone's band (wrong pixels
+        first, then those nearest a threshold), ``d = y (S − τ_s)`` with ``y = −1`` painted shadow, ``+1``
+        lit (and the highlight band's side with three tones). Near an answer 3–18 % of the pixels have
+        ``d < 0.1`` (measured on model cases at 256²), so the quarter nearest covers every pixel a stage
+        can flip. Weights are scaled by ``√(M_g / N_g)`` so each group's cost is its full problem's, pixel
+        for pixel; every stage's result is still judged on all pixels.
         """
-        data = _key_slice(self.data[-1], k)
-        pick = self.working_set_pixels(raw_k, fixed_k, k)
-        if pick is None:
+        picks = self.working_set_pixels(s, k)
+        if picks is None:
             return data
-        take = lambda a: a[:, pick]  # noqa: E731
-        return data._replace(
-            p=take(data.p), n=take(data.n), label=take(data.label), base=take(data.base),
-            weight=take(data.weight) * np.float32(math.sqrt(len(pick) / self.n_full[k])),
-        )
+        m = max(len(p) for p in picks)
+        idx = np.stack([np.concatenate([p, np.full(m - len(p), p[0] if len(p) else 0)]) for p in picks])
+        g_idx = np.arange(len(picks))[:, None]
+        take = lambda a: a[g_idx, idx]  # noqa: E731
+        w = np.asarray(take(data.weight)).copy()
+        for g, p in enumerate(picks):
+            w[g, len(p):] = 0.0
+            n_g = self._group_count(k, g)
+            if n_g:
+                w[g] *= math.sqrt(len(p) / n_g)
+        return data._replace(p=take(data.p), n=take(data.n), label=take(data.label), base=take(data.base),
+                             weight=jnp.asarray(w, data.weight.dtype))
+
+    def _group_count(self, k: int, g: int) -> int:
+        if g == 0:
+            return self.n_full[k]
+        if g <= len(self.mids[k]):
+            return len(self.mids[k][g - 1][1][-1].p)
+        return 0
+
+    def _group_labels(self, k: int, g: int) -> np.ndarray:
+        if g == 0:
+            return self.levels[k][-1].label
+        return self.mids[k][g - 1][1][-1].label
 
     def uses_working_set(self, k: int) -> bool:
         """Whether key ``k``'s full-size stages solve on a working set (more than ``WORKING_SET_MIN`` pixels)."""
         return self.n_full[k] > WORKING_SET_MIN
 
-    def working_set_pixels(self, raw_k: np.ndarray, fixed_k: Fixed, k: int) -> np.ndarray | None:
-        """Indices (sorted) of key ``k``'s full-size pixels in its working set; ``None``: use them all."""
+    def working_set_pixels(self, s: np.ndarray, k: int) -> list[np.ndarray] | None:
+        """Per row group of key ``k``'s block (field ``s (G, N)``), the indices (sorted) of its working set;
+        ``None``: use every pixel."""
         if not self.uses_working_set(k):
             return None
-        n = self.n_full[k]
-        m = _bucket(n // 4)  # < n: bucket(m) ≤ 1.5 m for m ≥ 1024
-        s = hard_field(raw_k, fixed_k, _key_slice(self.data[-1], k), self.free, self.tau_h is not None)[0, :n]
-        pick = np.argpartition(self.band_distance(k, s), m - 1)[:m]
-        pick.sort()
-        return pick
+        m = _bucket(self.n_full[k] // 4)  # < n: bucket(m) ≤ 1.5 m for m ≥ 1024
+        out = []
+        for g in range(s.shape[0]):
+            n = self._group_count(k, g)
+            if n == 0:
+                out.append(np.zeros(0, np.int64))
+                continue
+            if n <= m:
+                out.append(np.arange(n))
+                continue
+            pick = np.argpartition(self.band_distance(self._group_labels(k, g), s[g, :n]), m - 1)[:m]
+            pick.sort()
+            out.append(pick)
+        return out
 
-    def band_distance(self, k: int, s: np.ndarray) -> np.ndarray:
-        """Signed distance of each of key ``k``'s full-size pixels to its painted tone's band (< 0: wrong)."""
-        label = self.levels[k][-1].label
+    def band_distance(self, label: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Signed distance of each pixel's field ``s`` to its painted tone's band (< 0: wrong)."""
         d = np.where(label == SHADOW, self.tau_s - s, s - self.tau_s)
         if self.tau_h is not None:
             d = np.where(label == LIT, np.minimum(d, self.tau_h - s), d)
             d = np.where(label == HIGHLIGHT, s - self.tau_h, d)
         return d
 
-    def _run(self, raw_k: np.ndarray, fixed_k: Fixed, k: int, coupling: Coupling, st: Stage, level: int) -> StageResult:
-        """One stage of key ``k``'s block; at full size on a working set re-chosen every ``WORKING_SET_STEPS`` steps."""
+    def _run(self, raw: np.ndarray, fixed: Fixed, k: int, st: Stage, level: int) -> StageResult:
+        """One stage of key ``k``'s block (neighbours held at ``raw``); at full size on a working set
+        re-chosen every ``WORKING_SET_STEPS`` steps."""
+        fixed_k, coupling = self._block(fixed, k), self._coupling(raw, k)
+        data = self._block_data(raw, fixed, k, level)
+        raw_k = raw[k : k + 1]
         if level < self.n_levels - 1 or not self.uses_working_set(k):
-            return run_stage(raw_k, fixed_k, _key_slice(self.data[level], k), coupling, st, self.free, self.tau_s, self.tau_h)
+            return run_stage(raw_k, fixed_k, data, coupling, st, self.free, self.tau_s, self.tau_h)
         rounds = max(1, math.ceil(st.max_steps / WORKING_SET_STEPS))
         part = dataclasses.replace(st, max_steps=WORKING_SET_STEPS)
         steps, secs = 0, 0.0
         for _ in range(rounds):
-            res = run_stage(raw_k, fixed_k, self._working_set(raw_k, fixed_k, k), coupling, part, self.free, self.tau_s, self.tau_h)
+            s = block_hard_field(raw_k, fixed_k, data, self.free, self.tau_h is not None)
+            res = run_stage(raw_k, fixed_k, self._working_set(data, s, k), coupling, part, self.free, self.tau_s, self.tau_h)
             steps, secs = steps + res.steps, secs + res.seconds
             if not np.isfinite(res.cost):
                 break
@@ -501,9 +647,9 @@ class _RigSolver:
         """Run the stages from ``rows``; return the best rig seen at full size.
 
         Each stage sweeps the keys in order, solving one key's numbers with its neighbours' held
-        (their latest values: Gauss-Seidel). "Best" is the fewest wrong pixels of the hard model (mean
-        over keys): a soft, wide-margin stage can move a good start away from the answer, and it is not
-        kept then.
+        (their latest values: Gauss-Seidel). "Best" is the fewest wrong pixels of the hard model (the
+        mean over keys, plus half the mean over the in-between groups): a soft, wide-margin stage can
+        move a good start away from the answer, and it is not kept then.
         """
         if not anchors:
             return rows
@@ -514,7 +660,7 @@ class _RigSolver:
             level = min(st.level, self.n_levels - 1)
             steps, secs, cost, ok = 0, 0.0, 0.0, True
             for k in range(self.K):
-                res = self._run(raw[k : k + 1], self._block(fixed, k), k, self._coupling(raw, k), st, level)
+                res = self._run(raw, fixed, k, st, level)
                 raw[k] = res.raw[0]
                 steps, secs, ok = steps + res.steps, secs + res.seconds, ok and res.converged
                 cost += res.cost if np.isfinite(res.cost) else 0.0
@@ -533,8 +679,8 @@ class _RigSolver:
 
 
 def _key_slice(data: KeyData, k: int) -> KeyData:
-    """Key ``k``'s pixels with a leading axis of 1 (padded to the stack's bucket)."""
-    return KeyData(*(x[k : k + 1] for x in data))
+    """Key ``k``'s own pixels with a leading axis of 1 (padded to the stack's bucket; no partner)."""
+    return KeyData(*(None if f == "partner" else getattr(data, f)[k : k + 1] for f in KeyData._fields))
 
 
 def _select(rows: Rows, keep: Sequence[int]) -> Rows:
@@ -644,11 +790,16 @@ def fit_rig(
             out.append({k: rp[k] for k in rp})
         return out
 
-    locked = [[{k: v[i] for k, v in rp.items()} for i in range(len(locked_edits))] for rp in at_lights(locked_edits)] \
-        if locked_edits else [[] for _ in keys]
+    def locked_at(L: np.ndarray) -> list[dict[str, np.ndarray]]:
+        if not locked_edits:
+            return []
+        rp = rig_params(init.replace(edits=tuple(locked_edits), drive="light", interpolation="linear"), L)  # type: ignore[union-attr]
+        return [{k: v[i] for k, v in rp.items()} for i in range(len(locked_edits))]
+
+    locked = [locked_at(L) for L in lights]
     if progress:
         progress({"event": "key", "key": "rig", "index": 0, "of": 1, "warm_start": None, "keys": [k.name for k in keys]})
-    rs = _RigSolver(mesh, keys, toon, up, settings, locked, cache, progress)
+    rs = _RigSolver(mesh, keys, toon, up, settings, locked, cache, progress, locked_at)
     budget = settings.max_edits - len(locked_edits)
 
     if free_init:

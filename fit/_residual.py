@@ -31,12 +31,21 @@ Residual, three parts:
   little as it can from key to key and stays the same edit, its rotation
   unwrapped. ``μ`` (``Anneal.couple``) is annealed with the margin.
 
+- the in-between: at the light halfway between two neighbouring keys (the
+  midpoint of their segment in MODEL.md's blend plane, where the blend gives
+  each of them weight ½), the pixels both keys' paintings (of one camera)
+  paint alike are a target too: a shape painted at both keys is kept between
+  them. The rig there plays ``blend(θ_k, θ_l, ½)`` (scalars averaged,
+  locators about the pivot, MODEL.md), so these rows depend on both keys.
+
 The rig's cost is minimised block by block (``fit._fit``): key ``k``'s numbers
 are solved with its neighbours' held, so a coupling row here is
-``f(θ_ki) − t_q`` with the target ``t_q = f(θ_li)`` given (``Coupling.target``).
-Each block is one key's problem, the size the fitter was built for, plus a
-few coupling rows; a sweep over the keys is one Gauss-Seidel pass of the
-coupled least-squares problem.
+``f(θ_ki) − t_q`` with the target ``t_q = f(θ_li)`` given (``Coupling.target``),
+and an in-between row group blends key ``k``'s edit with the neighbour's
+held values (``KeyData.partner``, ``KeyData.w_self``). A block is one key's
+pixels plus its in-between pixels, with the edit-by-edit Jacobian, and a few
+coupling rows; a sweep over the keys is one Gauss-Seidel pass of the coupled
+least-squares problem.
 
 Jacobian: at key ``k`` edit ``i``'s raw parameters touch only ``B_ki``, so
 ``∂S_k/∂θ_ki = a_i ∂B_i/∂θ_ki`` is formed by ``vmap`` over keys and edits of
@@ -80,20 +89,24 @@ two tangent numbers) and height 0.05 diagonals, gain 0.5, size 0.05 (π rad), ro
 
 
 class KeyData(NamedTuple):
-    """The pixels of every key (all its paintings), padded to one bucket size: leading axis ``K``.
+    """Row groups of pixels, padded to one bucket size: leading axis ``G`` (keys, or a block's groups).
 
     ``label``: 0 shadow, 1 lit, 2 highlight (anything for padding);
-    ``weight``: care weight, 0 for pixels not cared for and padding.
+    ``weight``: care weight, 0 for pixels not cared for and padding;
+    ``partner``/``w_self``: the edits play ``blend(own, partner, w_self)`` at these pixels
+    (``w_self = 1``: a key's own pixels; ½: halfway to a neighbour whose values are ``partner``).
     """
 
-    p: Float[Array, "K N 3"]
-    n: Float[Array, "K N 3"]
-    label: Int[Array, "K N"]
-    weight: Float[Array, "K N"]
-    base: Float[Array, "K N"]
-    light: Float[Array, "K 3"]
-    up: Float[Array, "K 3"]
-    forward: Float[Array, "K 3"]
+    p: Float[Array, "G N 3"]
+    n: Float[Array, "G N 3"]
+    label: Int[Array, "G N"]
+    weight: Float[Array, "G N"]
+    base: Float[Array, "G N"]
+    light: Float[Array, "G 3"]
+    up: Float[Array, "G 3"]
+    forward: Float[Array, "G 3"]
+    partner: EditParams  # (G, E)
+    w_self: Float[Array, " G"]
 
 
 class Fixed(NamedTuple):
@@ -126,18 +139,33 @@ class Anneal(NamedTuple):
     couple: Float[Array, ""]
 
 
-def _key(data: KeyData, k) -> KeyData:
-    return KeyData(*(x[k] for x in data))
+def blend_pair(own: EditParams, partner: EditParams, w) -> EditParams:
+    """MODEL.md version 2's blend of two keys of one edit with weights ``(w, 1 − w)`` (JAX).
+
+    Scalars are averaged; the locator about the pivot, distance and direction apart. ``w = 1``
+    returns ``own`` exactly.
+    """
+    mix = lambda a, b: w * a + (1.0 - w) * b  # noqa: E731
+    po = own.pivot
+    ra = jnp.sqrt(jnp.sum((own.position - po) ** 2))
+    rb = jnp.sqrt(jnp.sum((partner.position - po) ** 2))
+    su = mix((own.position - po) / ra, (partner.position - po) / rb)
+    nu = jnp.sqrt(jnp.sum(su * su))
+    polar = po + mix(ra, rb) * su / jnp.where(nu > 1e-6, nu, 1.0)
+    pos = jnp.where(nu > 1e-6, polar, mix(own.position, partner.position))
+    pos = jnp.where(w >= 1.0, own.position, pos)
+    fields = {f: mix(getattr(own, f), getattr(partner, f)) for f in EditParams._fields if f not in ("position", "pivot", "projection")}
+    return EditParams(position=pos, pivot=own.pivot, projection=own.projection, **fields)
 
 
-def _one_push(raw_i, fixed_i, anchor_i, data_k: KeyData, free, scale, softness):
-    e = unpack_one(raw_i, fixed_i, anchor_i, free, scale)
-    return edit_push(e, data_k.p, data_k.n, data_k.light, data_k.up, data_k.forward, softness)
+def _one_push(raw_i, fixed_i, anchor_i, partner_i, data_g: KeyData, free, scale, softness):
+    e = blend_pair(unpack_one(raw_i, fixed_i, anchor_i, free, scale), partner_i, data_g.w_self)
+    return edit_push(e, data_g.p, data_g.n, data_g.light, data_g.up, data_g.forward, softness)
 
 
-def _edit_jacobian(raw_i, fixed_i, anchor_i, data_k: KeyData, free, scale, softness) -> Float[Array, "N P"]:
-    """``∂B_i/∂θ_i`` of one edit's push at every pixel of one key (``P`` forward passes)."""
-    return jax.jacfwd(lambda r: _one_push(r, fixed_i, anchor_i, data_k, free, scale, softness))(raw_i)
+def _edit_jacobian(raw_i, fixed_i, anchor_i, partner_i, data_g: KeyData, free, scale, softness) -> Float[Array, "N P"]:
+    """``∂B_i/∂θ_i`` of one edit's push at every pixel of one row group (``P`` forward passes)."""
+    return jax.jacfwd(lambda r: _one_push(r, fixed_i, anchor_i, partner_i, data_g, free, scale, softness))(raw_i)
 
 
 def _pixel_weight(data_k: KeyData) -> Float[Array, " N"]:
@@ -147,12 +175,15 @@ def _pixel_weight(data_k: KeyData) -> Float[Array, " N"]:
 
 
 def make_pushes_sum(free: tuple[str, ...]):
-    """``(raw_k, params_k, active, anchor, scale, data_k, softness) ↦ Σ_i a_i B_i`` at one key,
+    """``(raw, params, active, anchor, scale, data_g, softness) ↦ Σ_i a_i B_i`` over one row group,
     with the edit-by-edit Jacobian as its JVP."""
+
+    def push(raw_i, fixed_i, anchor_i, partner_i, data, scale, softness):
+        return _one_push(raw_i, fixed_i, anchor_i, partner_i, data, free, scale, softness)
 
     @jax.custom_jvp
     def pushes_sum(raw, params, active, anchor, scale, data, softness):
-        b = jax.vmap(_one_push, in_axes=(0, 0, 0, None, None, None, None))(raw, params, anchor, data, free, scale, softness)
+        b = jax.vmap(push, in_axes=(0, 0, 0, 0, None, None, None))(raw, params, anchor, data.partner, data, scale, softness)
         return jnp.sum(b * active[:, None], axis=0)
 
     @pushes_sum.defjvp
@@ -160,11 +191,11 @@ def make_pushes_sum(free: tuple[str, ...]):
         raw, params, active, anchor, scale, data, softness = primals
         draw = tangents[0]
 
-        def one(raw_i, fixed_i, anchor_i):
-            return (_one_push(raw_i, fixed_i, anchor_i, data, free, scale, softness),
-                    _edit_jacobian(raw_i, fixed_i, anchor_i, data, free, scale, softness))
+        def one(raw_i, fixed_i, anchor_i, partner_i):
+            return (_one_push(raw_i, fixed_i, anchor_i, partner_i, data, free, scale, softness),
+                    _edit_jacobian(raw_i, fixed_i, anchor_i, partner_i, data, free, scale, softness))
 
-        b, jac = jax.vmap(one)(raw, params, anchor)  # (E, N), (E, N, P)
+        b, jac = jax.vmap(one)(raw, params, anchor, data.partner)  # (E, N), (E, N, P)
         out = jnp.sum(b * active[:, None], axis=0)
         tan = jnp.einsum("enp,ep->n", jac * active[:, None, None], draw)
         return out, tan
@@ -172,20 +203,27 @@ def make_pushes_sum(free: tuple[str, ...]):
     return pushes_sum
 
 
-def column_norms(raw: Float[Array, "K E P"], fixed: Fixed, data: KeyData, softness, free: tuple[str, ...]) -> Float[Array, "K E P"]:
-    """``‖w ⊙ ∂S_k/∂θ_kij‖₂`` per key, edit and raw parameter: how strongly each raw number moves its field.
+def column_norms(raw: Float[Array, "1 E P"], fixed: Fixed, data: KeyData, softness, free: tuple[str, ...]) -> Float[Array, "1 E P"]:
+    """``‖w ⊙ ∂S/∂θ_ij‖₂`` over a block's row groups, per edit and raw parameter: how strongly each raw
+    number moves the field.
 
-    ``w`` is the residual's pixel weight (care weight / √N). The solver divides each raw number
-    by its norm (``fit._solve``), so that LM's damping ``λ I`` acts on numbers of like influence
+    ``w`` is the residual's pixel weight (care weight / √N per group). The solver divides each raw
+    number by its norm (``fit._solve``), so that LM's damping ``λ I`` acts on numbers of like influence
     (Marquardt's scaling, fixed within a stage).
     """
 
-    def per_key(raw_k, params_k, data_k):
-        jac = jax.vmap(lambda r, f, a: _edit_jacobian(r, f, a, data_k, free, fixed.scale, softness))(raw_k, params_k, fixed.anchor)
-        w = _pixel_weight(data_k)
-        return jnp.sqrt(jnp.einsum("enp,n->ep", jac * jac, w * w)) * fixed.active[:, None]
+    def per_group(data_g):
+        jac = jax.vmap(lambda r, f, a, q: _edit_jacobian(r, f, a, q, data_g, free, fixed.scale, softness))(
+            raw[0], _first(fixed.params), fixed.anchor, data_g.partner)
+        w = _pixel_weight(data_g)
+        return jnp.einsum("enp,n->ep", jac * jac, w * w)
 
-    return jax.vmap(per_key)(raw, fixed.params, data)
+    sq = jnp.sum(jax.vmap(per_group)(data), axis=0)
+    return (jnp.sqrt(sq) * fixed.active[:, None])[None]
+
+
+def _first(params: EditParams) -> EditParams:
+    return EditParams(*(x[0] for x in params))
 
 
 def coupling_features(raw: Float[Array, "... P"], free: tuple[str, ...]) -> Float[Array, "... P"]:
@@ -227,8 +265,8 @@ def coupling_residual(raw: Float[Array, "K E P"], active: Float[Array, " E"], co
     return (scale * diff).reshape(-1)
 
 
-def key_residual(raw_k, params_k, raw0_k, data_k: KeyData, fixed: Fixed, anneal: Anneal, pushes_sum, three_tones: bool):
-    """The hinge and ridge residual of one key (see the module docstring)."""
+def group_residual(raw_k, params_k, data_k: KeyData, fixed: Fixed, anneal: Anneal, pushes_sum, three_tones: bool):
+    """The hinge rows of one row group (see the module docstring)."""
     s = data_k.base + pushes_sum(raw_k, params_k, fixed.active, fixed.anchor, fixed.scale, data_k, anneal.mask_softness)
     m = anneal.margin
     y = jnp.where(data_k.label == SHADOW, -1.0, 1.0)
@@ -242,25 +280,29 @@ def key_residual(raw_k, params_k, raw0_k, data_k: KeyData, fixed: Fixed, anneal:
             jnp.where(data_k.label == HIGHLIGHT, w * jax.nn.relu(m - (s - anneal.tau_h)), 0.0),
         )
         parts.append(r_b)
-    ridge = jnp.sqrt(anneal.reg) * (raw_k - raw0_k) * fixed.active[:, None]
-    parts.append(ridge.reshape(-1))
     return jnp.concatenate(parts)
 
 
-def residual(raw: Float[Array, "K E P"], fixed: Fixed, data: KeyData, anneal: Anneal, coupling: Coupling, pushes_sum,
+def residual(raw: Float[Array, "1 E P"], fixed: Fixed, data: KeyData, anneal: Anneal, coupling: Coupling, pushes_sum,
              three_tones: bool, free: tuple[str, ...]):
-    """The residual vector of the rig: every key's hinge and ridge, then the coupling rows."""
-    per_key = jax.vmap(lambda r, p, r0, d: key_residual(r, p, r0, d, fixed, anneal, pushes_sum, three_tones))(
-        raw, fixed.params, fixed.raw0, data
-    )
-    return jnp.concatenate([per_key.reshape(-1), coupling_residual(raw, fixed.active, coupling, anneal.couple, free)])
+    """The residual vector of one key's block: the hinge rows of its row groups, its ridge, its coupling rows."""
+    own = _first(fixed.params)
+    hinge = jax.vmap(lambda d: group_residual(raw[0], own, d, fixed, anneal, pushes_sum, three_tones))(data)
+    ridge = jnp.sqrt(anneal.reg) * (raw[0] - fixed.raw0[0]) * fixed.active[:, None]
+    return jnp.concatenate([hinge.reshape(-1), ridge.reshape(-1), coupling_residual(raw, fixed.active, coupling, anneal.couple, free)])
 
 
 def field_of(raw, fixed: Fixed, data: KeyData, pushes_sum, softness=0.0) -> Float[Array, "K N"]:
-    """The field ``S_k`` of the current parameters at every key's pixels."""
+    """The field ``S_k`` at every key's pixels (``raw (K, E, P)``, ``data`` of ``K`` keys' own groups)."""
     return jax.vmap(
         lambda r, p, d: d.base + pushes_sum(r, p, fixed.active, fixed.anchor, fixed.scale, d, softness)
     )(raw, fixed.params, data)
+
+
+def block_field(raw, fixed: Fixed, data: KeyData, pushes_sum, softness=0.0) -> Float[Array, "G N"]:
+    """The field of one key's block (``raw (1, E, P)``) at each of its row groups' pixels."""
+    own = _first(fixed.params)
+    return jax.vmap(lambda d: d.base + pushes_sum(raw[0], own, fixed.active, fixed.anchor, fixed.scale, d, softness))(data)
 
 
 def hard_labels(s: Float[Array, "*K N"], tau_s: float, tau_h: float | None) -> Int[Array, "*K N"]:

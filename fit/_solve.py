@@ -27,7 +27,7 @@ import optimistix as optx
 
 from shadingrig.render._model import EditParams
 
-from ._residual import Anneal, Coupling, Fixed, KeyData, column_norms, field_of, make_pushes_sum, residual
+from ._residual import Anneal, Coupling, Fixed, KeyData, block_field, column_norms, field_of, make_pushes_sum, residual
 
 
 COUPLE = 0.05
@@ -152,7 +152,11 @@ def _stage_fn(free: tuple[str, ...], three_tones: bool, max_steps: int):
     def hard_field(raw, fixed: Fixed, data: KeyData):
         return field_of(raw, fixed, data, pushes_sum, 0.0)
 
-    return run, hard_field
+    @jax.jit
+    def block_hard(raw, fixed: Fixed, data: KeyData):
+        return block_field(raw, fixed, data, pushes_sum, 0.0)
+
+    return run, hard_field, block_hard
 
 
 @dataclass(frozen=True)
@@ -176,7 +180,7 @@ def run_stage(
 ) -> StageResult:
     """One LM solve of one stage from ``raw (K, E, P)``; returns the new raw array and solver stats."""
     three = tau_h is not None
-    run, _ = _stage_fn(free, three, stage.max_steps)
+    run, _, _ = _stage_fn(free, three, stage.max_steps)
     dt = jnp.result_type(float)
     anneal = Anneal(
         margin=jnp.asarray(stage.margin, dt),
@@ -198,5 +202,11 @@ def run_stage(
 
 def hard_field(raw: np.ndarray, fixed: Fixed, data: KeyData, free: tuple[str, ...], three: bool) -> np.ndarray:
     """The hard model's field at every key's pixels ``(K, N)`` (mask softness 0)."""
-    _, hf = _stage_fn(free, three, 1)
+    _, hf, _ = _stage_fn(free, three, 1)
     return np.asarray(hf(jnp.asarray(raw, jnp.result_type(float)), fixed, data))
+
+
+def block_hard_field(raw: np.ndarray, fixed: Fixed, data: KeyData, free: tuple[str, ...], three: bool) -> np.ndarray:
+    """The hard model's field of one key's block at each of its row groups' pixels ``(G, N)``."""
+    _, _, bf = _stage_fn(free, three, 1)
+    return np.asarray(bf(jnp.asarray(raw, jnp.result_type(float)), fixed, data))
