@@ -149,23 +149,55 @@ def fit_cmd(
     min_iou: Optional[float] = typer.Option(None, "--min-iou", help="Exit 1 when a key's shadow IoU is below this (default: the job's, else 0.9)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress output."),
     as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary on stdout."),
+    no_loo: bool = typer.Option(False, "--no-loo", help="Skip leave-one-key-out (by default, for 3 keys or more, each key is left out in turn and the refit scored there: one extra fit per key)."),
 ) -> None:
-    """Fit a rig to the job's paintovers and write rig.json and report.html."""
+    """Fit a rig to the job's paintovers and write rig.json and report.html.
+
+    The summary gives each key's scores, the stability between neighbouring keys (pixels whose tone changes more than once over 17 lights from one key to the other; the plain toon's beside it) and, for 3 keys or more, each key's score when the rig is refitted without it. Leave-one-key-out does not change the exit code.
+    """
     from shadingrig.fit import run_job
     from shadingrig._progress import make_progress
 
     try:
         with make_progress(quiet or as_json) as progress:
-            summary = run_job(job, out, init=init, min_iou=min_iou, progress=progress)
+            summary = run_job(job, out, init=init, min_iou=min_iou, progress=progress, loo=False if no_loo else None)
     except ShadingRigError as e:
         raise _fail(str(e))
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
     elif not quiet:
-        for k in summary["keys"]:
-            typer.echo(f"{k['name']}: IoU {k['iou']:.3f}  accuracy {k['accuracy']:.4f}  boundary {k['boundary_px']:.2f} px")
-        typer.echo(f"rig: {summary['rig']}  report: {summary['report']}")
+        for line in fit_summary_lines(summary):
+            typer.echo(line)
     raise typer.Exit(0 if summary["ok"] else 1)
+
+
+def fit_summary_lines(summary: dict) -> list[str]:
+    """What ``shadingrig fit`` prints: per key, between neighbouring keys, leave-one-key-out, the files."""
+    lines = [f"{k['name']}: IoU {k['iou']:.3f}  accuracy {k['accuracy']:.4f}  boundary {k['boundary_px']:.2f} px"
+             for k in summary["keys"]]
+    from shadingrig.fit._report import flagged
+
+    pairs = summary.get("stability") or []
+    if pairs:
+        lights = pairs[0]["lights"]
+        lines.append(f"between keys (pixels whose tone changes more than once over {lights} lights):")
+        width = max(len(f"{p['a']} → {p['b']}") for p in pairs)
+        for p in pairs:
+            name = f"{p['a']} → {p['b']}"
+            flag = "  (the rig flickers: see the report)" if flagged(p["rig"], p["plain"]) else ""
+            lines.append(f"  {name:<{width}}  rig {100 * p['rig']:.2f} %  plain {100 * p['plain']:.2f} %{flag}")
+    loo = summary.get("loo")
+    if loo:
+        lines.append("leave-one-key-out (refit without the key, scored at its light):")
+        width = max(len(r["key"]) for r in loo)
+        for r in loo:
+            if r.get("iou") is None:
+                lines.append(f"  {r['key']:<{width}}  no refit: {r.get('error')}")
+                continue
+            fit = f"  (fit {r['fit_iou']:.3f})" if r.get("fit_iou") is not None else ""
+            lines.append(f"  {r['key']:<{width}}  IoU {r['iou']:.3f}  accuracy {r['accuracy']:.4f}{fit}")
+    lines.append(f"rig: {summary['rig']}  report: {summary['report']}")
+    return lines
 
 
 @app.command("export")

@@ -14,21 +14,30 @@ Progress = Callable[[dict[str, Any]], None]
 def make_progress(quiet: bool = False, stream=None) -> Iterator[Progress | None]:
     """Yield a progress callback for ``fit_rig``'s events, or ``None`` when ``quiet``.
 
-    On a terminal: one rich progress bar per key, advancing by stage. Not on a
-    terminal (CI, pipes): one plain line per key and per stage.
+    On a terminal: one rich progress bar per key, advancing by stage, and one
+    per leave-one-key-out refit. Not on a terminal (CI, pipes): one plain line
+    per key and per stage (a refit's prefixed ``[without K]``), and one when
+    each refit starts and ends.
     """
     if quiet:
         yield None
         return
     stream = stream or sys.stderr
+    from shadingrig.fit._loo import loo_prefix, loo_progress_line
+
     if not stream.isatty():
         def plain(ev: dict[str, Any]) -> None:
+            pre = loo_prefix(ev)
             if ev["event"] == "key":
                 warm = f", warm start from {ev['warm_start']}" if ev.get("warm_start") else ""
-                print(f"key {ev['index'] + 1}/{ev['of']} {ev['key']}{warm}", file=stream, flush=True)
+                print(f"{pre}key {ev['index'] + 1}/{ev['of']} {ev['key']}{warm}", file=stream, flush=True)
             elif ev["event"] == "stage":
-                print(f"  {ev['key']}: level {ev['level']} edits {ev['edits']} margin {ev['margin']:.3g} "
+                print(f"{pre}  {ev['key']}: level {ev['level']} edits {ev['edits']} margin {ev['margin']:.3g} "
                       f"steps {ev['steps']} cost {ev['cost']:.3g} ({ev['seconds']:.2f} s)", file=stream, flush=True)
+            else:
+                line = loo_progress_line(ev)
+                if line is not None:
+                    print(line, file=stream, flush=True)
 
         yield plain
         return
@@ -41,7 +50,19 @@ def make_progress(quiet: bool = False, stream=None) -> Iterator[Progress | None]
         tasks: dict[str, Any] = {}
 
         def rich_cb(ev: dict[str, Any]) -> None:
-            if ev["event"] == "key":
+            left_out = ev.get("loo")
+            if ev["event"] == "loo":
+                tasks[("loo", ev["key"])] = bar.add_task(
+                    f"leave-one-key-out {ev['index'] + 1}/{ev['of']}: without {ev['key']}", total=None, info="")
+            elif ev["event"] == "loo_result":
+                t = tasks.get(("loo", ev["key"]))
+                if t is not None:
+                    bar.update(t, total=1, completed=1, info=f"IoU {ev['iou']:.3f} at {ev['key']}")
+            elif left_out is not None:  # a refit's own events advance its one bar
+                t = tasks.get(("loo", left_out))
+                if t is not None and ev["event"] == "stage":
+                    bar.update(t, advance=1, info=f"key {ev['key']} · level {ev['level']} · cost {ev['cost']:.3g}")
+            elif ev["event"] == "key":
                 tasks[ev["key"]] = bar.add_task(f"key {ev['key']}", total=None, info="")
             elif ev["event"] == "stage":
                 t = tasks.get(ev["key"])

@@ -1,12 +1,13 @@
 """The inverse direction: paintovers in, a rig out.
 
 ``run_job`` fits a job file end to end; ``fit_rig`` is the library entry
-below it; ``load_job``, ``read_target``, ``write_paintover``, ``key_metrics``
-and ``write_report`` are its stages.
+below it; ``load_job``, ``read_target``, ``write_paintover``, ``key_metrics``,
+``leave_one_key_out`` and ``write_report`` are its stages.
 """
 
 from ._fit import FitOutcome as FitOutcome, FitSettings as FitSettings, KeySpec as KeySpec, Painting as Painting, fit_rig as fit_rig
 from ._job import FitOptions as FitOptions, Job as Job, Keyframe as Keyframe, load_job as load_job, write_job as write_job
+from ._loo import leave_one_key_out as leave_one_key_out
 from ._metrics import boundary_error as boundary_error, key_metrics as key_metrics, pixel_accuracy as pixel_accuracy, shadow_iou as shadow_iou
 from ._paintover import write_paintover as write_paintover
 from ._report import KeyReport as KeyReport, write_report as write_report

@@ -217,13 +217,16 @@ def _now() -> str:
 
 
 def _progress_line(ev: Mapping[str, Any]) -> str | None:
+    from ._loo import loo_prefix, loo_progress_line
+
+    pre = loo_prefix(ev)
     if ev.get("event") == "key":
         warm = f", warm start from {ev['warm_start']}" if ev.get("warm_start") else ""
-        return f"key {ev['index'] + 1}/{ev['of']} {ev['key']}{warm}"
+        return f"{pre}key {ev['index'] + 1}/{ev['of']} {ev['key']}{warm}"
     if ev.get("event") == "stage":
-        return (f"  {ev['key']}: level {ev['level']} edits {ev['edits']} margin {ev['margin']:.3g} "
+        return (f"{pre}  {ev['key']}: level {ev['level']} edits {ev['edits']} margin {ev['margin']:.3g} "
                 f"steps {ev['steps']} cost {ev['cost']:.3g} ({ev['seconds']:.2f} s)")
-    return None
+    return loo_progress_line(ev)
 
 
 def _kill_hook(name: str) -> Callable[[], None] | None:

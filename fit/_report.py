@@ -16,6 +16,16 @@ is shadow, orange where they disagree between lit and highlight.
 
 Images are enlarged by a whole factor (nearest neighbour) to about 384
 pixels so that the locators' names can be read.
+
+*Between keys* (:class:`PairReport`, one per pair of neighbouring keys): a
+strip ``<a>__<b>_between.png``, two rows (the fitted rig above, the plain toon
+below) of the lights on the great circle between the keys, with key A's
+painting and key B's at the ends of the rig row and the plain toon at the key
+lights at the ends of the plain row, all seen from key A's first painting's
+camera; and ``<a>__<b>_flicker.png``, the rig at the middle light with the
+pixels whose tone changes more than once along the finer sweep in red. The
+strip is opaque (off the mesh: the page's checkerboard drawn in), so that the
+file reads on its own. *Leave one key out* is a table (``loo`` rows).
 """
 
 from __future__ import annotations
@@ -67,6 +77,20 @@ DISPLAY_SIZE = 384
 Locator = tuple[str, tuple[float, float] | None, float]
 """``(edit name, (x, y) in pixels or None where behind the camera, gain sign)``."""
 
+STRIP_CELL = 160
+"""Strip cells are enlarged by a whole factor to about this many pixels on their longer side (at most 8×)."""
+
+FLICKER_COLOUR: tuple[int, int, int, int] = (220, 40, 40, 255)
+"""Pixels whose tone changes more than once along a sweep, in the flicker image."""
+
+FLAG_STABILITY = 0.005
+"""A pair is flagged (in red) where the rig's stability figure exceeds the plain toon's by more than this."""
+
+
+def flagged(rig: float, plain: float) -> bool:
+    """Whether a pair's rig flickers noticeably more than the plain toon on the same sweep (``FLAG_STABILITY``)."""
+    return float(rig) - float(plain) > FLAG_STABILITY
+
 
 @dataclass(frozen=True, eq=False)
 class KeyReport:
@@ -101,6 +125,46 @@ class KeyReport:
     status: str = ""
 
 
+@dataclass(frozen=True, eq=False)
+class PairReport:
+    """What the report shows between two neighbouring keys ``a`` and ``b``, all from one camera.
+
+    **Fields:**
+
+    - ``a``, ``b``: the key names; ``camera``: the painting whose camera every
+      image uses (key ``a``'s first); ``angle_deg``: the angle between the keys' lights.
+    - ``ts``: the strip's fractions of the way from ``a`` to ``b`` (``(T,)``, e.g. 1/6 … 5/6).
+    - ``rig``, ``plain``: tone images ``(T, H, W)`` of the fitted rig and of the plain toon at those lights.
+    - ``ends``: ``(rig row left, rig row right, plain row left, plain row right)``, each
+      ``(H, W)``: normally key ``a``'s painting, key ``b``'s painting (labels, −1 not
+      painted) and the plain toon at the two key lights. ``end_labels``: their
+      column headers (``a`` and ``b`` side); ``ends_painted``: whether each rig-row
+      end is a painting (its unpainted mesh pixels are hatched).
+    - ``mesh_mask``: bool ``(H, W)``.
+    - ``sweep_lights``: how many lights (ends included) the stability figures sweep;
+      ``stability``, ``plain_stability``: :func:`fit._sweep.stability` of the rig and
+      of the plain toon on it; ``flicker``: bool ``(H, W)``, the rig's pixels whose tone
+      changes more than once there; ``middle``: the rig's tones at the middle light.
+    """
+
+    a: str
+    b: str
+    camera: str
+    angle_deg: float
+    ts: Float[np.ndarray, " T"]
+    rig: Int[np.ndarray, "T H W"]
+    plain: Int[np.ndarray, "T H W"]
+    ends: tuple[Int[np.ndarray, "H W"], Int[np.ndarray, "H W"], Int[np.ndarray, "H W"], Int[np.ndarray, "H W"]]
+    end_labels: tuple[str, str]
+    ends_painted: tuple[bool, bool]
+    mesh_mask: Bool[np.ndarray, "H W"]
+    sweep_lights: int
+    stability: float
+    plain_stability: float
+    flicker: Bool[np.ndarray, "H W"]
+    middle: Int[np.ndarray, "H W"]
+
+
 # --------------------------------------------------------------------------- images
 
 
@@ -129,11 +193,14 @@ def tone_image_rgba(
 
     **Returns:** 8-bit RGBA ``(H · scale, W · scale, 4)``.
     """
-    t = enlarge(np.asarray(tones), scale)
-    out = np.zeros(t.shape + (4,), dtype=np.uint8)
-    for code, colour in TONE_COLOURS.items():
-        out[t == code] = colour
+    t0 = np.asarray(tones).astype(np.int64)
+    codes = np.array(sorted(TONE_COLOURS))
+    colours = np.array([TONE_COLOURS[int(c)] for c in codes], dtype=np.uint8)
+    at = np.clip(np.searchsorted(codes, t0), 0, len(codes) - 1)
+    native = np.where((codes[at] == t0)[..., None], colours[at], 0).astype(np.uint8)  # coloured before enlarging
+    out = np.ascontiguousarray(enlarge(native, scale))
     if mesh_mask is not None:
+        t = enlarge(t0, scale)
         m = enlarge(np.asarray(mesh_mask, dtype=bool), scale)
         uncared = m & (t < 0) if care is None else m & ~enlarge(np.asarray(care, dtype=bool), scale)
         _paint_uncared(out, uncared)
@@ -233,6 +300,112 @@ def key_images(key: KeyReport) -> dict[str, UInt8[np.ndarray, "h w 4"]]:
     }
 
 
+def strip_scale(height: int, width: int) -> int:
+    """The whole enlargement factor of strip cells: ``⌈160 / max(H, W)⌉`` clamped to [1, 8]."""
+    return int(min(8, max(1, math.ceil(STRIP_CELL / max(height, width, 1)))))
+
+
+def fraction_text(t: float) -> str:
+    """A fraction of the way between keys as a short label (``1/6``, ``1/2``, ``0.37``)."""
+    from fractions import Fraction
+
+    f = Fraction(float(t)).limit_denominator(64)
+    if abs(float(f) - float(t)) < 1e-9 and f.denominator <= 32:
+        return str(f.numerator) if f.denominator == 1 else f"{f.numerator}/{f.denominator}"
+    return f"{float(t):.2f}"
+
+
+_STRIP_BG = (250, 250, 250, 255)
+_STRIP_TEXT = (40, 40, 40, 255)
+_CHECKER = ((255, 255, 255, 255), (236, 236, 236, 255))
+_DIVIDER = (170, 170, 170, 255)
+_GAP, _END_GAP, _HEAD, _LEFT = 4, 12, 18, 46
+
+
+def _checker(height: int, width: int) -> UInt8[np.ndarray, "h w 4"]:
+    """The page's checkerboard (8-pixel squares) as an opaque RGBA image."""
+    i, j = np.indices((height, width))
+    dark = (((i // 8) + (j // 8)) % 2 == 1)[..., None]
+    return np.where(dark, np.array(_CHECKER[1], np.uint8), np.array(_CHECKER[0], np.uint8))
+
+
+def _fit_text(draw, text: str, width: float, font) -> str:
+    if draw.textlength(text, font=font) <= width:
+        return text
+    while text and draw.textlength(text + "…", font=font) > width:
+        text = text[:-1]
+    return text + "…"
+
+
+def strip_layout(pair: PairReport) -> dict[str, Any]:
+    """Where the strip's cells go: ``scale``, ``cell`` (w, h), ``size`` (w, h) and the cells' ``x`` offsets."""
+    h, w = np.shape(pair.mesh_mask)
+    s = strip_scale(h, w)
+    cw, ch = w * s, h * s
+    n = len(pair.ts)
+    xs = [_LEFT]
+    x = _LEFT + cw + _END_GAP
+    for _ in range(n):
+        xs.append(x)
+        x += cw + _GAP
+    xs.append(x - _GAP + _END_GAP)
+    width = xs[-1] + cw
+    height = _HEAD + 2 * ch + _GAP
+    return {"scale": s, "cell": (cw, ch), "size": (width, height), "x": xs, "y": (_HEAD, _HEAD + ch + _GAP)}
+
+
+def strip_image(pair: PairReport) -> UInt8[np.ndarray, "h w 4"]:
+    """The between-keys strip: column headers, then the rig row and the plain row (see the module docstring)."""
+    from PIL import Image, ImageDraw
+
+    lay = strip_layout(pair)
+    s = lay["scale"]
+    cw, ch = lay["cell"]
+    canvas = np.empty((lay["size"][1], lay["size"][0], 4), np.uint8)
+    canvas[:] = _STRIP_BG
+    mask = np.asarray(pair.mesh_mask, bool)
+    checker = _checker(ch, cw)
+
+    def put(tones, painted: bool, x: int, y: int) -> None:
+        rgba = tone_image_rgba(tones, mask if painted else None, None, s)  # alpha is 0 or 255
+        canvas[y : y + ch, x : x + cw] = np.where(rgba[..., 3:4] == 0, checker, rgba)
+
+    top = [(pair.ends[0], pair.ends_painted[0])] + [(t, False) for t in pair.rig] + [(pair.ends[1], pair.ends_painted[1])]
+    bottom = [(pair.ends[2], False)] + [(t, False) for t in pair.plain] + [(pair.ends[3], False)]
+    y0, y1 = lay["y"]
+    for x, a, b in zip(lay["x"], top, bottom):
+        put(*a, x, y0)
+        put(*b, x, y1)
+    img = Image.fromarray(canvas, "RGBA")
+    draw = ImageDraw.Draw(img)
+    for x in (lay["x"][1] - _END_GAP // 2 - 1, lay["x"][-1] - _END_GAP // 2 - 1):  # the keys' columns set apart
+        draw.line((x, y0, x, y1 + ch - 1), fill=_DIVIDER, width=1)
+    font = _font(12)
+    heads = [pair.end_labels[0]] + [fraction_text(t) for t in pair.ts] + [pair.end_labels[1]]
+    for x, text in zip(lay["x"], heads):
+        t = _fit_text(draw, text, cw - 2, font)
+        tw = draw.textlength(t, font=font)
+        draw.text((x + (cw - tw) / 2, 2), t, fill=_STRIP_TEXT, font=font)
+    for y, text in ((y0, "rig"), (y1, "plain")):
+        draw.text((4, y + ch / 2 - 7), text, fill=_STRIP_TEXT, font=font)
+    return np.asarray(img)
+
+
+def flicker_image(pair: PairReport, scale: int | None = None) -> UInt8[np.ndarray, "h w 4"]:
+    """The rig at the middle light (faded), its pixels that change tone more than once along the sweep in red."""
+    h, w = np.shape(pair.mesh_mask)
+    s = strip_scale(h, w) if scale is None else scale
+    out = tone_image_rgba(pair.middle, scale=s)
+    out[..., :3] = (out[..., :3].astype(np.uint16) + 255) // 2
+    out[enlarge(np.asarray(pair.flicker, bool), s)] = FLICKER_COLOUR
+    return out
+
+
+def pair_images(pair: PairReport) -> dict[str, UInt8[np.ndarray, "h w 4"]]:
+    """The two images of a pair: ``between`` (the strip) and ``flicker``."""
+    return {"between": strip_image(pair), "flicker": flicker_image(pair)}
+
+
 # --------------------------------------------------------------------------- page
 
 _CSS = """
@@ -247,6 +420,9 @@ img.tone{image-rendering:pixelated;display:block;border:1px solid #bbb;
  linear-gradient(45deg,#ddd 25%,transparent 25%,transparent 75%,#ddd 75%);background-size:16px 16px;background-position:0 0,8px 8px}
 .sw{display:inline-block;width:12px;height:12px;border:1px solid #888;vertical-align:middle;margin:0 4px 0 10px}
 .legend{font-size:12px;color:#444} .status-converged{color:#1a7f37} .status-other{color:#9a6700}
+section.pair{background:#fff;border:1px solid #ddd;border-radius:6px;padding:12px 16px;margin:16px 0}
+img.strip{image-rendering:pixelated;display:block;max-width:100%;height:auto;border:1px solid #bbb}
+.flag{color:#b42318}
 """
 
 IMAGE_CAPTIONS: dict[str, str] = {
@@ -402,28 +578,136 @@ def _key_section(key: KeyReport, stem: str, pngs: Mapping[str, bytes], sizes: Ma
     )
 
 
+def _percent(v: float) -> str:
+    return f"{100.0 * float(v):.2f} %"
+
+
+def pair_stem(pair: PairReport) -> str:
+    """The file stem of a pair's images, ``<a>__<b>`` made safe."""
+    return f"{_safe(pair.a)}__{_safe(pair.b)}"
+
+
+def _pair_title(pair: PairReport) -> str:
+    return f"{pair.a} → {pair.b}"
+
+
+def _pairs_table(pairs: Sequence[PairReport], stems: Sequence[str]) -> str:
+    e = html.escape
+    rows = []
+    for p, stem in zip(pairs, stems):
+        flag = ' class="num flag"' if flagged(p.stability, p.plain_stability) else ' class="num"'
+        rows.append(
+            f'<tr><td><a href="#pair-{e(stem)}">{e(_pair_title(p))}</a></td><td class="num">{p.angle_deg:.1f}°</td>'
+            f"<td{flag}>{e(_percent(p.stability))}</td><td class=\"num\">{e(_percent(p.plain_stability))}</td></tr>"
+        )
+    return (
+        "<table><thead><tr><th>neighbouring keys</th><th>angle</th><th>rig: pixels that flip more than once</th>"
+        f"<th>plain toon: the same</th></tr></thead><tbody>{''.join(rows)}</tbody></table>"
+    )
+
+
+def _pair_section(pair: PairReport, stem: str, pngs: Mapping[str, bytes], sizes: Mapping[str, tuple[int, int]]) -> str:
+    e = html.escape
+    title = _pair_title(pair)
+    ts = ", ".join(fraction_text(t) for t in pair.ts)
+    w, h = sizes["between"]
+    strip = (
+        f'<figure><img class="strip" src="{_data_uri(pngs["between"])}" width="{w}" height="{h}" '
+        f'alt="{e(title)}: the rig and the plain toon between the keys"><figcaption>'
+        f"Top: the fitted rig at lights on the great circle from {e(pair.a)} to {e(pair.b)}, t = {e(ts)} of the way "
+        f"(ends: {e(pair.end_labels[0])}, {e(pair.end_labels[1])}); bottom: the plain toon at the same lights. "
+        f"All seen from the camera of painting {e(pair.camera)}, the first painting of key {e(pair.a)}.</figcaption></figure>"
+    )
+    fw, fh = sizes["flicker"]
+    flick = (
+        f'<figure><img class="tone" src="{_data_uri(pngs["flicker"])}" width="{fw}" height="{fh}" '
+        f'alt="{e(title)}: pixels that change tone more than once"><figcaption>red: tone changes more than once '
+        f"along {pair.sweep_lights} lights (rig at t = 1/2 beneath)</figcaption></figure>"
+    )
+    rows = (
+        f'<tr><th>rig: pixels that flip more than once</th><td class="num{" flag" if flagged(pair.stability, pair.plain_stability) else ""}">'
+        f"{e(_percent(pair.stability))}</td></tr>"
+        f'<tr><th>plain toon: the same</th><td class="num">{e(_percent(pair.plain_stability))}</td></tr>'
+        f'<tr><th>lights in the sweep</th><td class="num">{pair.sweep_lights} (ends included)</td></tr>'
+        f'<tr><th>angle between the keys</th><td class="num">{pair.angle_deg:.1f}°</td></tr>'
+    )
+    return (
+        f'<section class="pair" id="pair-{e(stem)}"><h3>{e(title)}</h3>{strip}'
+        f'<div class="row">{flick}<table><tbody>{rows}</tbody></table></div></section>'
+    )
+
+
+def _loo_table(loo: Sequence[Mapping[str, Any]]) -> str:
+    e = html.escape
+    rows = []
+    for r in loo:
+        if r.get("iou") is None:
+            rows.append(f"<tr><td>{e(str(r.get('key', '')))}</td><td colspan=\"5\">no refit: {e(str(r.get('error', '')))}</td></tr>")
+            continue
+        rows.append(
+            f"<tr><td>{e(str(r.get('key', '')))}</td><td class=\"num\">{e(format_metric('iou', r.get('iou')))}</td>"
+            f"<td class=\"num\">{e(format_metric('accuracy', r.get('accuracy')))}</td>"
+            f"<td class=\"num\">{e(format_metric('iou', r.get('fit_iou')))}</td>"
+            f"<td class=\"num\">{e(_fmt(r.get('edits')))}</td><td class=\"num\">{e(_fmt(r.get('seconds'), '.1f'))}</td></tr>"
+        )
+    return (
+        "<p>Each key in turn left out: the rig refitted to the other keys (same settings), then scored at the "
+        "left-out key's light against its paintings. Far below the fit's own IoU: the rig does not "
+        "carry from its neighbours to this light, and a light between keys may look as wrong.</p>"
+        "<table><thead><tr><th>key left out</th><th>shadow IoU there</th><th>accuracy there</th><th>fit's IoU (all keys)</th>"
+        f"<th>edits</th><th>refit time (s)</th></tr></thead><tbody>{''.join(rows)}</tbody></table>"
+    )
+
+
 def render_report_html(
     keys: Sequence[KeyReport],
     summary: Mapping[str, Any],
     pngs: Sequence[Mapping[str, bytes]],
     sizes: Sequence[Mapping[str, tuple[int, int]]],
     title: str = "shadingrig fit report",
+    pairs: Sequence[PairReport] = (),
+    pair_pngs: Sequence[Mapping[str, bytes]] = (),
+    pair_sizes: Sequence[Mapping[str, tuple[int, int]]] = (),
+    loo: Sequence[Mapping[str, Any]] | None = None,
+    between_note: str | None = None,
 ) -> str:
     """The report page as text, every image a data URI (see :func:`write_report`)."""
     e = html.escape
     stems = _file_stems([k.name for k in keys])
     sections = "".join(_key_section(k, s, p, z) for k, s, p, z in zip(keys, stems, pngs, sizes))
+    between = ""
+    if pairs:
+        pstems = _file_stems([pair_stem(p) for p in pairs])
+        between = (
+            "<h2>Between keys</h2>\n<p>What the rig plays at the lights between neighbouring keys (the pairs the key "
+            "blend joins), next to the plain toon. A pixel whose tone changes more than once along a sweep blinks as the light "
+            "moves; the plain toon's figure on the same sweep is the floor.</p>\n"
+            + _pairs_table(pairs, pstems) + "\n"
+            + "".join(_pair_section(p, s, g, z) for p, s, g, z in zip(pairs, pstems, pair_pngs, pair_sizes)) + "\n"
+        )
+    elif between_note:
+        between = f"<h2>Between keys</h2>\n<p>{e(between_note)}</p>\n"
+    loo_html = f"<h2>Leave one key out</h2>\n{_loo_table(loo)}\n" if loo else ""
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         f'<meta name="viewport" content="width=device-width, initial-scale=1"><title>{e(title)}</title>'
         f"<style>{_CSS}</style></head><body>\n"
         f"<h1>{e(title)}</h1>\n<h2>Summary</h2>\n{_summary_table(summary)}\n"
         f"<h2>Keyframes</h2>\n{_metrics_table(keys, stems)}\n{_legend()}\n{sections}\n"
+        f"{between}{loo_html}"
         "</body></html>\n"
     )
 
 
-def write_report(out_dir: str | os.PathLike[str], keys: Sequence[KeyReport], summary: Mapping[str, Any]) -> Path:
+def write_report(
+    out_dir: str | os.PathLike[str],
+    keys: Sequence[KeyReport],
+    summary: Mapping[str, Any],
+    *,
+    pairs: Sequence[PairReport] = (),
+    loo: Sequence[Mapping[str, Any]] | None = None,
+    between_note: str | None = None,
+) -> Path:
     """Write ``DIR/report.html`` (self-contained) and ``DIR/report/<key>_{target,fit,plain,diff}.png``.
 
     **Arguments:**
@@ -433,6 +717,11 @@ def write_report(out_dir: str | os.PathLike[str], keys: Sequence[KeyReport], sum
     - ``summary``: name → value for the summary table (numbers, strings, or
       JSON-like values printed as JSON); ``summary["name"]``, when given,
       goes into the title.
+    - ``pairs``: one :class:`PairReport` per pair of neighbouring keys: the
+      "Between keys" section and ``DIR/report/<a>__<b>_{between,flicker}.png``.
+    - ``loo``: leave-one-key-out rows (``key``, ``iou``, ``accuracy``, and
+      optionally ``fit_iou``, ``edits``, ``seconds``): the "Leave one key out" table.
+    - ``between_note``: shown under "Between keys" when there are no pairs (why).
 
     **Returns:** the path of ``report.html``.
 
@@ -452,6 +741,15 @@ def write_report(out_dir: str | os.PathLike[str], keys: Sequence[KeyReport], sum
             write_bytes_atomic(img_dir / f"{stem}_{kind}.png", data)
         all_pngs.append(pngs)
         all_sizes.append({kind: (a.shape[1], a.shape[0]) for kind, a in images.items()})
+    pair_pngs: list[dict[str, bytes]] = []
+    pair_sizes: list[dict[str, tuple[int, int]]] = []
+    for p, stem in zip(pairs, _file_stems([pair_stem(p) for p in pairs])):
+        images = pair_images(p)
+        pngs = {kind: png_bytes(a) for kind, a in images.items()}
+        for kind, data in pngs.items():
+            write_bytes_atomic(img_dir / f"{stem}_{kind}.png", data)
+        pair_pngs.append(pngs)
+        pair_sizes.append({kind: (a.shape[1], a.shape[0]) for kind, a in images.items()})
     title = "shadingrig fit report" + (f": {summary['name']}" if summary.get("name") else "")
-    page = render_report_html(keys, summary, all_pngs, all_sizes, title)
+    page = render_report_html(keys, summary, all_pngs, all_sizes, title, pairs, pair_pngs, pair_sizes, loo, between_note)
     return write_text_atomic(out / "report.html", page)

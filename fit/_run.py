@@ -4,6 +4,12 @@ Every check a user's input can fail (mesh, targets, lights, cameras) runs
 before any solving starts. The rig that is written is the hard model, and it
 is what is scored: each keyframe's tones are rendered from the saved rig
 (key blend included) and compared with its painting.
+
+Between neighbouring keys the rig is rendered at lights along the great
+circle and its stability measured (``fit._between``); for jobs with three keys
+or more, each key is left out in turn and the refit scored there
+(``fit._loo``, skipped with ``loo=False`` or the job's ``"fit": {"loo": false}``).
+Both go into the report and the summary (``stability``, ``loo``).
 """
 
 from __future__ import annotations
@@ -21,8 +27,10 @@ from shadingrig import __version__
 from shadingrig.render import gbuffer, load_mesh, render_tones
 from shadingrig.rigs import Rig, ShadingRigError, write_text_atomic
 
+from ._between import between_keys, stability_rows
 from ._fit import FitSettings, KeySpec, Painting, Progress, fit_rig
 from ._job import Job, group_keyframes_by_light, load_job
+from ._loo import MIN_KEYS, leave_one_key_out
 from ._metrics import key_metrics
 from ._params import check_free
 from ._report import KeyReport, write_report
@@ -75,6 +83,19 @@ def settings_from_job(job: Job) -> FitSettings:
     return FitSettings(max_edits=o.max_edits, free=free, backend=o.backend, seed=o.seed, **kw)
 
 
+def loo_from_job(job: Job, loo: bool | None = None) -> bool:
+    """Whether leave-one-key-out runs: ``loo`` when given, else the job's ``fit.loo`` (default true).
+
+    It runs only for jobs with at least ``MIN_KEYS`` distinct lights whatever this says.
+    """
+    if loo is not None:
+        return bool(loo)
+    v = job.fit_options.extra.get("loo", True)
+    if not isinstance(v, bool):
+        raise ShadingRigError(f"{job.path}: fit.loo must be true or false, got {v!r}")
+    return v
+
+
 def run_job(
     job_path: str | os.PathLike[str] | Job,
     out_dir: str | os.PathLike[str],
@@ -83,6 +104,7 @@ def run_job(
     init: str | os.PathLike[str] | Rig | None = None,
     min_iou: float | None = None,
     progress: Progress | None = None,
+    loo: bool | None = None,
 ) -> dict[str, Any]:
     """Fit one job and write ``DIR/rig.json``, ``DIR/report.html`` (and its PNGs), ``DIR/summary.json``.
 
@@ -94,9 +116,15 @@ def run_job(
     - ``init``: a rig to start from; its ``locked`` edits keep their values.
     - ``min_iou``: a key whose shadow IoU is below it fails the job (default:
       the job's ``fit.min_iou``).
+    - ``progress``: called with the fit's events (and ``"loo"``/``"loo_result"``, ``fit._loo``).
+    - ``loo``: ``False`` skips leave-one-key-out (default: the job's
+      ``fit.loo``, true); it runs only for jobs with 3 keys or more.
 
-    **Returns:** the summary: ``ok`` (every key reached ``min_iou``), per-key
-    metrics, times, paths.
+    **Returns:** the summary: ``ok`` (every key reached ``min_iou``; leave-one-key-out
+    does not change it), per-key metrics, ``stability`` (per pair of neighbouring
+    keys: the fraction of mesh pixels whose tone changes more than once over 17
+    lights from one key to the other, for the rig and the plain toon), ``loo`` (per
+    key: the refit without it, scored at its light; ``None`` when not run), times, paths.
     """
     t_start = time.perf_counter()
     job = job_path if isinstance(job_path, Job) else load_job(job_path, overrides)
@@ -108,6 +136,7 @@ def run_job(
     threshold = job.fit_options.min_iou if min_iou is None else float(min_iou)
     if not 0.0 <= threshold <= 1.0:
         raise ShadingRigError(f"--min-iou must be in [0, 1], got {threshold}")
+    run_loo = loo_from_job(job, loo) and len(keys) >= MIN_KEYS
 
     outcome = fit_rig(mesh, keys, job.toon, up=job.up, settings=settings, init=init_rig, name=job.name, progress=progress)
     fit_seconds = time.perf_counter() - t_start
@@ -116,12 +145,14 @@ def run_job(
     # score the hard model as saved, at every keyframe
     plain_rig = rig.replace(edits=())
     key_rows, reports = [], []
+    traced = dict(outcome.gbuffers)  # full size, by painting name (traced at its key's light where shadows are cast)
     rec_by_key = {r.name: r for r in outcome.records}
     for key in keys:
         rec = rec_by_key[key.name]
         for painting in key.paintings:
             kf = job.keyframe(painting.name)
-            gb = outcome.gbuffers.get(painting.name) or gbuffer(mesh, kf.camera, settings.backend, light=kf.light if job.toon.cast_shadows else None)
+            gb = traced.get(painting.name) or gbuffer(mesh, kf.camera, settings.backend, light=kf.light if job.toon.cast_shadows else None)
+            traced[painting.name] = gb
             fitted = render_tones(rig.replace(toon=rig.toon.replace(outline_threshold=None)), gb, kf.light, kf.camera)
             plain = render_tones(plain_rig.replace(toon=rig.toon.replace(outline_threshold=None)), gb, kf.light, kf.camera)
             labels, care = per_frame[painting.name]
@@ -130,10 +161,10 @@ def run_job(
             for e in rig.edits:
                 from shadingrig.rigs import edit_at_light
 
-                pos = np.asarray(edit_at_light(e, kf.light, rig.kappa)["position"])
+                pos = np.asarray(edit_at_light(e, kf.light, rig)["position"])
                 xy, depth = kf.camera.project(pos[None])
                 ok = bool(np.all(np.isfinite(xy))) and float(depth[0]) > 0
-                gain = float(edit_at_light(e, kf.light, rig.kappa)["gain"])
+                gain = float(edit_at_light(e, kf.light, rig)["gain"])
                 locators.append((e.name, (float(xy[0, 0]), float(xy[0, 1])) if ok else None, float(np.sign(gain))))
             status = "converged" if rec.converged else "max steps"
             row = {
@@ -152,6 +183,28 @@ def run_job(
             reports.append(KeyReport(name=kf.name, light=kf.light, target=labels, fitted=fitted, plain=plain, mesh_mask=gb.mask,
                                      care=care, locators=locators, metrics=m, iterations=rec.iterations, time=rec.seconds,
                                      status=status))
+    # between neighbouring keys, from key A's first painting's camera
+    pairs = between_keys(rig, mesh, keys, gbuffers=traced, backend=settings.backend)
+    stability = stability_rows(pairs)
+    if pairs:
+        between_note = None
+    elif len(keys) < 2:
+        between_note = "One key: there is nothing between keys to show."
+    elif rig.drive != "light":
+        between_note = "The rig is driven by frame, not by light: it does not change between key lights."
+    else:
+        between_note = "The key lights have no neighbouring pairs that the key blend joins."
+
+    loo_rows = None
+    loo_seconds = 0.0
+    if run_loo:
+        t_loo = time.perf_counter()
+        loo_rows = leave_one_key_out(mesh, keys, job.toon, up=job.up, settings=settings, init=init_rig,
+                                     progress=progress, fit=fit_rig, gbuffers=traced)
+        loo_seconds = time.perf_counter() - t_loo
+        for r in loo_rows:
+            r["fit_iou"] = min(k["iou"] for k in key_rows if k["key"] == r["key"])  # the fit's own, beside it
+
     fit_block = {
         "shadingrig": __version__,
         "job": str(job.path),
@@ -171,13 +224,19 @@ def run_job(
         "min IoU": threshold,
         "shadingrig": __version__,
     }
-    report_path = write_report(out, reports, summary_table)
+    if loo_rows is not None:
+        summary_table["leave-one-key-out time (s)"] = round(loo_seconds, 2)
+    report_path = write_report(out, reports, summary_table, pairs=pairs, loo=loo_rows, between_note=between_note)
     summary = {
         "name": job.name,
         "ok": all(r["ok"] for r in key_rows),
         "keys": key_rows,
         "edits": len(rig.edits),
+        "stability": stability,
+        "loo": loo_rows,
         "seconds": round(time.perf_counter() - t_start, 3),
+        "fit_seconds": round(fit_seconds, 3),
+        "loo_seconds": round(loo_seconds, 3),
         "rig": str(rig_path),
         "report": str(report_path),
     }

@@ -287,3 +287,216 @@ def test_init_reaches_the_fit_with_its_locked_edits(loop, tmp_path, stub_fit):
     assert isinstance(given, Rig)
     assert [(e.name, e.locked) for e in given.edits] == [("a", True), ("b", False)]
     assert given.edits == Rig.load(init).edits
+
+
+# ------------------------------------------- three keys: between keys and leave-one-key-out
+from shadingrig.fit._report import strip_scale  # noqa: E402
+from shadingrig.fit._sweep import neighbour_pairs, slerp  # noqa: E402
+
+KEY_NAMES = ("key_a", "key_b", "key_c")
+KEY_LIGHTS = dict(zip(KEY_NAMES, slerp(ft.unit((-0.7, 0.5, 0.45)), ft.unit((0.5, 0.55, 0.65)), np.array([0.0, 0.45, 1.0]))))
+"""Three keys on one great circle: two neighbouring pairs, a → b and b → c (a and c are not neighbours)."""
+
+
+def _three_job(root: Path):
+    """A 3-key job at 64², painted from a rig with one shadow edit on the face (the same at every key)."""
+    mesh = load_mesh(MESH_PATH)
+    cam = ft.framing(mesh)
+    gb = gbuffer(mesh, cam)
+    lit = render_tones(ft.plain_rig(mesh), gb, KEY_LIGHTS["key_a"], cam) == 1
+    one = ft.edit_over("face", mesh, gb, lit, KEY_LIGHTS["key_a"], -1.5)
+    k0 = one.keys[0]
+    edit = one.replace(keys=tuple(k0.replace(light=tuple(float(x) for x in L)) for L in KEY_LIGHTS.values()))
+    truth = ft.plain_rig(mesh).replace(edits=(edit,))
+    kfs = []
+    for name, L in KEY_LIGHTS.items():
+        ft.write_labels_png(root / f"{name}.png", ft.painting(truth, mesh, cam, L))
+        kfs.append({"name": name, "light": [float(x) for x in L], "target": f"{name}.png"})
+    job = ft.write_job(root, kfs, cam)
+    data = json.loads(job.read_text())
+    data["fit"] = {"loo": False}
+    (root / "job_no_loo.json").write_text(json.dumps(data))
+    data["fit"] = {"loo": "no"}
+    (root / "job_bad_loo.json").write_text(json.dumps(data))
+    return {"root": root, "job": job, "truth": truth, "mesh": mesh, "camera": cam}
+
+
+def _truth_fit(truth: Rig, calls: list):
+    """A stand-in for the solve: the painting's own rig when given every key, the plain toon when given fewer
+    (a leave-one-key-out refit), reporting progress like the real one."""
+
+    def fit(mesh, keys, toon, *, up="Y", settings=None, init=None, name=None, progress=None):
+        calls.append([k.name for k in keys])
+        for i, k in enumerate(keys):
+            if progress:
+                progress({"event": "key", "key": k.name, "index": i, "of": len(keys), "warm_start": None})
+                progress({"event": "stage", "key": k.name, "level": 0, "edits": 1, "margin": 0.1, "steps": 1,
+                          "cost": 0.5, "wrong_px": 10, "seconds": 0.01})
+        rig = truth if len(keys) == len(KEY_LIGHTS) else truth.replace(edits=())
+        rig = rig.replace(toon=toon, name=name)
+        records = tuple(KeyRecord(name=k.name, light=np.asarray(k.light), iterations=1, seconds=0.01) for k in keys)
+        return FitOutcome(rig=rig, records=records, gbuffers={})
+
+    return fit
+
+
+@pytest.fixture(scope="module")
+def three(tmp_path_factory):
+    """The 3-key job fitted by the stand-in solve through the CLI: with --json (no progress: the refits run
+    with none), as printed, with --no-loo, and with the job file's ``"loo": false``; each run's result and
+    the solves it asked for."""
+    root = tmp_path_factory.mktemp("three")
+    job = _three_job(root)
+    runs = {}
+    with pytest.MonkeyPatch.context() as mp:
+        for tag, args in {
+            "json": ("--json",),
+            "printed": (),
+            "no_loo": ("--json", "--no-loo"),
+        }.items():
+            calls: list = []
+            mp.setattr(run_module, "fit_rig", _truth_fit(job["truth"], calls))
+            runs[tag] = {"result": run("fit", job["job"], "-o", root / tag, *args), "calls": calls, "out": root / tag}
+        calls = []
+        mp.setattr(run_module, "fit_rig", _truth_fit(job["truth"], calls))
+        runs["job_no_loo"] = {"result": run("fit", root / "job_no_loo.json", "-o", root / "job_no_loo", "--json"),
+                              "calls": calls, "out": root / "job_no_loo"}
+    return {**job, "runs": runs}
+
+
+def test_three_keys_summary_carries_leave_one_out_and_stability(three):
+    r, calls, out = (three["runs"]["json"][k] for k in ("result", "calls", "out"))
+    # every key reaches --min-iou (the painting's own rig); the refits miss it, and the exit code stays 0
+    assert r.exit_code == 0, (r.output, r.exception)
+    summary = json.loads(r.stdout)
+    assert json.loads((out / "summary.json").read_text()) == summary
+    names = list(KEY_NAMES)
+    assert calls == [names] + [[n for n in names if n != left] for left in names]  # K refits, each without one
+    loo = summary["loo"]
+    assert [row["key"] for row in loo] == names
+    ious = {k["name"]: k["iou"] for k in summary["keys"]}
+    assert all(v == 1.0 for v in ious.values())
+    mesh, cam = three["mesh"], three["camera"]
+    gb = gbuffer(mesh, cam)
+    for row in loo:
+        assert row["fit_iou"] == ious[row["key"]]
+        # the refit (the plain toon here) scored at the left-out key against the painting made with the edit
+        L = KEY_LIGHTS[row["key"]]
+        plain = render_tones(ft.plain_rig(mesh), gb, L, cam)
+        assert row["iou"] == pytest.approx(ft.shadow_iou(plain, ft.painting(three["truth"], mesh, cam, L)), abs=1e-4)
+        assert row["iou"] < 0.9 and 0.0 <= row["accuracy"] < 1.0 and row["seconds"] >= 0.0 and row["edits"] == 0
+        assert [p["name"] for p in row["paintings"]] == [row["key"]]
+    assert neighbour_pairs(np.array(list(KEY_LIGHTS.values()))) == [(0, 1), (1, 2)]
+    assert [(s["a"], s["b"]) for s in summary["stability"]] == [("key_a", "key_b"), ("key_b", "key_c")]
+    for s in summary["stability"]:
+        assert s["lights"] == 17 and s["camera"] == s["a"]
+        assert s["plain"] == 0.0 and 0.0 <= s["rig"] <= 1.0
+    # the report: one strip per neighbouring pair, beside the page and inlined, of the strip's size
+    page = (out / "report.html").read_text(encoding="utf-8")
+    for s in summary["stability"]:
+        path = out / "report" / f"{s['a']}__{s['b']}_between.png"
+        with Image.open(path) as im:
+            im.load()
+            sc = strip_scale(SIZE, SIZE)
+            assert im.format == "PNG" and im.size[0] > 7 * SIZE * sc and im.size[1] > 2 * SIZE * sc
+        assert base64.b64encode(path.read_bytes()).decode("ascii") in page
+        assert f"{s['a']} → {s['b']}" in page
+    assert not (out / "report" / "key_a__key_c_between.png").exists()
+    assert "Leave one key out" in page and "Between keys" in page
+
+
+def test_three_keys_prints_the_figures_and_says_when_loo_runs(three):
+    r = three["runs"]["printed"]["result"]
+    assert r.exit_code == 0, (r.output, r.exception)
+    out = r.stdout.splitlines()
+    assert [line.split(":")[0] for line in out[:3]] == list(KEY_NAMES)
+    assert out[3] == "between keys (pixels whose tone changes more than once over 17 lights):"
+    assert out[4].split()[:3] == ["key_a", "→", "key_b"] and out[5].split()[:3] == ["key_b", "→", "key_c"]
+    assert "plain 0.00 %" in out[4]
+    i = out.index("leave-one-key-out (refit without the key, scored at its light):")
+    assert [line.split()[0] for line in out[i + 1 : i + 4]] == list(KEY_NAMES)
+    assert "(fit 1.000)" in out[i + 1]
+    assert out[-1].startswith("rig: ")
+    # progress on stderr: when each refit starts and ends, and the refits' own lines marked
+    err = r.stderr
+    assert "leave-one-key-out 1/3: refit without key_a" in err and "leave-one-key-out 3/3: refit without key_c" in err
+    assert "[without key_b] key 1/2 key_a" in err and "without key_c: IoU" in err
+    assert not any("[without" in line or "refit without key" in line for line in out)  # progress stays off stdout
+
+
+def test_no_loo_skips_the_refits(three):
+    for tag in ("no_loo", "job_no_loo"):  # --no-loo, and the job file's "fit": {"loo": false}
+        r, calls, out = (three["runs"][tag][k] for k in ("result", "calls", "out"))
+        assert r.exit_code == 0, (tag, r.output, r.exception)
+        summary = json.loads(r.stdout)
+        assert summary["loo"] is None and len(calls) == 1, tag
+        assert [(s["a"], s["b"]) for s in summary["stability"]] == [("key_a", "key_b"), ("key_b", "key_c")]
+        page = (out / "report.html").read_text()
+        assert "Leave one key out" not in page and "Between keys" in page
+        assert "leave-one-key-out" not in r.stderr
+
+
+def test_run_job_loo_switch_overrides_the_job(three, tmp_path, monkeypatch):
+    calls: list = []
+    monkeypatch.setattr(run_module, "fit_rig", _truth_fit(three["truth"], calls))
+    events: list = []
+    summary = run_module.run_job(three["root"] / "job_no_loo.json", tmp_path / "on", loo=True, progress=events.append)
+    assert [row["key"] for row in summary["loo"]] == list(KEY_NAMES) and len(calls) == 4
+    loo_events = [(e["event"], e["key"]) for e in events if e["event"] in ("loo", "loo_result")]
+    assert loo_events == [(kind, k) for k in KEY_NAMES for kind in ("loo", "loo_result")]
+    assert {e.get("loo") for e in events if e["event"] == "key"} == {None, *KEY_NAMES}
+
+
+def test_leave_one_key_out_keeps_going_past_a_refit_that_cannot_be_made(three):
+    """The library function on the job's keys: a refit that raises a user error is a row saying why."""
+    from shadingrig.fit import leave_one_key_out, load_job
+    from shadingrig.fit._run import prepare_keys
+    from shadingrig.rigs import ShadingRigError
+
+    job = load_job(three["job"])
+    keys, _ = prepare_keys(job, three["mesh"])
+    calls: list = []
+    plain = _truth_fit(three["truth"], calls)
+
+    def fit(mesh, keys, toon, **kw):
+        if "key_b" not in [k.name for k in keys]:
+            raise ShadingRigError("nothing to fit without key_b")
+        return plain(mesh, keys, toon, **kw)
+
+    events: list = []
+    rows = leave_one_key_out(three["mesh"], keys, job.toon, up=job.up, fit=fit, progress=events.append)
+    assert [r["key"] for r in rows] == list(KEY_NAMES)
+    assert rows[1]["iou"] is None and rows[1]["error"] == "nothing to fit without key_b" and rows[1]["paintings"] == []
+    assert rows[0]["iou"] is not None and rows[2]["iou"] is not None and "error" not in rows[0]
+    assert [e["event"] for e in events if e["event"].startswith("loo")] == ["loo", "loo_result"] * 3
+    assert leave_one_key_out(three["mesh"], keys[:2], job.toon, fit=fit) == []  # two keys: nothing to leave out
+
+
+def test_a_loo_that_is_not_a_boolean_is_refused_before_any_solve(three, tmp_path, no_solve):
+    assert_user_error(run("fit", three["root"] / "job_bad_loo.json", "-o", tmp_path / "out"), "fit.loo")
+
+
+def test_one_key_has_no_pairs_and_no_loo(loop):
+    summary = json.loads(loop["result"].stdout)
+    assert summary["stability"] == [] and summary["loo"] is None
+    assert "nothing between keys" in (loop["out"] / "report.html").read_text()
+
+
+@pytest.mark.slow
+def test_three_keys_real_fit_end_to_end(three, tmp_path):
+    """The real solve on the 3-key job (64², 2 edits): the figures and the refits' scores in the summary."""
+    data = json.loads(three["job"].read_text())
+    data["fit"] = {"max_edits": 2}
+    job = three["root"] / "job_real.json"
+    job.write_text(json.dumps(data))
+    r = run("fit", job, "-o", tmp_path / "out", "--json", "--min-iou", "0.5")
+    assert r.exit_code == 0, (r.output, r.exception)
+    summary = json.loads(r.stdout)
+    assert [row["key"] for row in summary["loo"]] == list(KEY_NAMES)
+    for row in summary["loo"]:
+        assert 0.0 <= row["iou"] <= 1.0 and row["seconds"] > 0 and row["edits"] >= 0
+    assert [(s["a"], s["b"]) for s in summary["stability"]] == [("key_a", "key_b"), ("key_b", "key_c")]
+    for s in summary["stability"]:
+        assert s["plain"] == 0.0
+        with Image.open(tmp_path / "out" / "report" / f"{s['a']}__{s['b']}_between.png") as im:
+            assert im.format == "PNG" and im.size[0] > 7 * SIZE

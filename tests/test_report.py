@@ -208,3 +208,189 @@ def test_report_of_a_real_render(tmp_path: Path):
     x, y = int(xy[0] * s), int(xy[1] * s)
     patch = a[max(y - 8, 0) : y + 9, max(x - 8, 0) : x + 9, :3].reshape(-1, 3)
     assert any(tuple(p) not in {c[:3] for c in TONE_COLOURS.values()} for p in patch)  # the locator is drawn there
+
+
+# ------------------------------------------------------------------ between keys
+from shadingrig.fit._report import (  # noqa: E402
+    FLICKER_COLOUR,
+    PairReport,
+    flagged,
+    flicker_image,
+    fraction_text,
+    strip_image,
+    strip_layout,
+    strip_scale,
+)
+
+
+def _pair(a: str, b: str, stability: float = 0.0125, plain_stability: float = 0.0) -> PairReport:
+    """A pair on the disc: the rig's shadow patch slides across the five lights, the plain toon's edge too."""
+    mesh = _disc(24, 20, 16)
+    j = np.mgrid[:H, :W][1]
+    ts = np.arange(1, 6) / 6
+    rig, plain = [], []
+    for t in ts:
+        p = np.where(mesh, 1, -1).astype(np.int8)
+        p[mesh & (j > 30 - 8 * t)] = 0
+        plain.append(p)
+        r = p.copy()
+        r[_disc(14 + 20 * t, 18, 5) & mesh] = 0
+        rig.append(r)
+    painted_a = np.where(mesh, 1, -1).astype(np.int8)
+    painted_a[_disc(14, 18, 5) & mesh] = 0
+    painted_a[:6] = -1  # not painted there: hatched
+    painted_b = np.where(mesh, 1, -1).astype(np.int8)
+    painted_b[_disc(34, 18, 5) & mesh] = 0
+    fl = _disc(24, 18, 3) & mesh
+    return PairReport(
+        a=a, b=b, camera=a, angle_deg=41.5, ts=ts, rig=np.array(rig), plain=np.array(plain),
+        ends=(painted_a, painted_b, plain[0], plain[-1]), end_labels=(f"{a} painted", f"{b} painted"),
+        ends_painted=(True, True), mesh_mask=mesh, sweep_lights=17, stability=stability,
+        plain_stability=plain_stability, flicker=fl, middle=rig[2],
+    )
+
+
+def _cell_centre(pair: PairReport, column: int, row: int, i: int, j: int) -> tuple[int, int]:
+    """Strip pixel (y, x) of image pixel (i, j) in a cell (column 0 key A, 1..T the sweep, T+1 key B; row 0 rig, 1 plain)."""
+    lay = strip_layout(pair)
+    s = lay["scale"]
+    return lay["y"][row] + i * s + s // 2, lay["x"][column] + j * s + s // 2
+
+
+def test_strip_shows_the_rig_above_the_plain_toon_with_the_paintings_at_the_ends():
+    pair = _pair("key_a", "key_b")
+    strip = strip_image(pair)
+    lay = strip_layout(pair)
+    s = strip_scale(H, W)
+    assert s == 4 and strip.shape == (lay["size"][1], lay["size"][0], 4)
+    assert strip.shape[1] >= 7 * W * s and strip.shape[0] >= 2 * H * s
+    assert np.all(strip[..., 3] == 255)  # opaque: reads on its own
+    mesh = pair.mesh_mask
+    for c, t in enumerate(pair.ts, start=1):
+        for row, stack in ((0, pair.rig), (1, pair.plain)):
+            img = stack[c - 1]
+            for i, j in ((18, 14 + int(20 * t)), (30, 40), (18, 24)):
+                if mesh[i, j]:
+                    y, x = _cell_centre(pair, c, row, i, j)
+                    assert tuple(strip[y, x]) == TONE_COLOURS[int(img[i, j])], (c, row, i, j)
+    # the ends: key A's painting (its unpainted rows hatched), key B's painting, the plain toon at the keys
+    y, x = _cell_centre(pair, 0, 0, 18, 14)
+    assert tuple(strip[y, x]) == TONE_COLOURS[0]
+    y, x = _cell_centre(pair, 0, 0, 5, 24)
+    assert tuple(strip[y, x])[:3] not in {c[:3] for c in TONE_COLOURS.values()}  # hatched, not a tone
+    y, x = _cell_centre(pair, 6, 0, 18, 34)
+    assert tuple(strip[y, x]) == TONE_COLOURS[0]
+    y, x = _cell_centre(pair, 6, 1, 18, 34)
+    assert tuple(strip[y, x]) == TONE_COLOURS[int(pair.ends[3][18, 34])]
+
+
+def test_flicker_image_marks_the_flickering_pixels():
+    pair = _pair("a", "b")
+    img = flicker_image(pair)
+    s = strip_scale(H, W)
+    assert img.shape == (H * s, W * s, 4)
+    red = np.all(img == FLICKER_COLOUR, axis=-1)
+    np.testing.assert_array_equal(red, np.repeat(np.repeat(pair.flicker, s, 0), s, 1))
+    assert img[0, 0, 3] == 0  # off the mesh: clear
+
+
+def test_fraction_text_and_flag():
+    assert [fraction_text(t) for t in np.arange(1, 6) / 6] == ["1/6", "1/3", "1/2", "2/3", "5/6"]
+    assert fraction_text(0.0) == "0" and fraction_text(1.0) == "1" and fraction_text(0.3721) == "0.37"
+    assert flagged(0.02, 0.0) and not flagged(0.003, 0.0) and not flagged(0.02, 0.019)
+
+
+def test_report_shows_every_pair_and_the_leave_one_out_table(tmp_path: Path):
+    keys = [_key("key_a"), _key("key_b", 1.0), _key("key_c", 2.0)]
+    pairs = [_pair("key_a", "key_b", 0.0125, 0.0), _pair("key_a", "key_c", 0.0, 0.0), _pair("key_b", "key_c", 0.001, 0.0)]
+    loo = [{"key": k, "iou": iou, "accuracy": 0.9, "fit_iou": 0.95, "edits": 2, "seconds": 1.25}
+           for k, iou in (("key_a", 0.5123), ("key_b", 0.7341), ("key_c", 0.8456))]
+    path = write_report(tmp_path / "out", keys, {"name": "three"}, pairs=pairs, loo=loo)
+    page = path.read_text(encoding="utf-8")
+    parser = _Page()
+    parser.feed(page)
+    parser.close()
+    assert parser.stack == [] and parser.external == []
+    assert len(parser.imgs) == 4 * len(keys) + 2 * len(pairs)
+    strips = [img for img in parser.imgs if "strip" in img.get("class", "")]
+    assert len(strips) == len(pairs)
+    for img, pair in zip(strips, pairs):
+        src = img["src"]
+        assert src.startswith("data:image/png;base64,")
+        png = Image.open(io.BytesIO(base64.b64decode(src.split(",", 1)[1])))
+        assert png.format == "PNG"
+        lay = strip_layout(pair)
+        assert png.size == lay["size"] == (int(img["width"]), int(img["height"]))
+        assert f"{pair.a} → {pair.b}" in img["alt"]
+        # the same image beside the page
+        with Image.open(tmp_path / "out" / "report" / f"{pair.a}__{pair.b}_between.png") as beside:
+            assert beside.size == png.size
+            np.testing.assert_array_equal(np.asarray(beside), np.asarray(png.convert("RGBA")))
+        assert (tmp_path / "out" / "report" / f"{pair.a}__{pair.b}_flicker.png").is_file()
+    text = " ".join(parser.text)
+    assert "Between keys" in text and "Leave one key out" in text
+    assert "1.25 %" in text and "0.00 %" in text and "0.10 %" in text  # each pair's figures
+    assert "camera of painting key_a, the first painting of key key_a" in text  # which camera, said in the caption
+    for k, iou in (("key_a", "0.512"), ("key_b", "0.734"), ("key_c", "0.846")):
+        assert k in text and iou in text
+    assert page.count('class="num flag"') == 2  # key_a → key_b, in the table and in its section
+    assert 'id="pair-key_a__key_b"' in page and 'href="#pair-key_b__key_c"' in page
+
+
+def test_report_without_pairs_says_why(tmp_path: Path):
+    path = write_report(tmp_path, [_key("only")], {}, between_note="One key: there is nothing between keys to show.")
+    page = path.read_text()
+    assert "nothing between keys" in page and "Leave one key out" not in page
+    assert not list((tmp_path / "report").glob("*_between.png"))
+
+
+def test_between_keys_renders_the_rig_along_the_sweep(tmp_path: Path):
+    """A 3-key rig on Suzanne (48²): one pair per neighbouring key; the strip is the rig and the plain toon
+    at the slerped lights from key A's camera; key B's painting at the end where B was painted from the same
+    camera, the rig at B's light where not; the plain toon is stable; the figures match a sweep done here."""
+    from shadingrig.fit._between import between_keys, stability_rows
+    from shadingrig.fit._fit import KeySpec, Painting
+    from shadingrig.fit._sweep import slerp, stability, sweep_ts
+    from shadingrig.render import Camera, gbuffer, load_mesh, render_tones
+    from shadingrig.rigs import Edit, Key, Rig
+
+    mesh = load_mesh(Path(__file__).resolve().parent.parent / "examples" / "meshes" / "suzanne.obj")
+    cam = Camera.framing(mesh, 48, 48)
+    other = Camera.framing(mesh, 48, 48, direction=(0.4, 0.2, 1.0))
+    c, d = np.asarray(mesh.centre), mesh.diagonal
+    lights = list(slerp(np.array([-0.6, 0.4, 0.7]), np.array([0.6, 0.4, 0.7]), np.array([0.0, 0.5, 1.0])))
+    pe = tuple(c + np.array([-0.15, 0.12, 0.45]) * d)
+    edit = Edit("cheek", tuple(Key(light=tuple(L), position=pe, gain=g, size=0.12, radius=d)
+                                for L, g in zip(lights, (-1.5, 1.5, -1.5))))
+    rig = Rig(edits=(edit,), pivot=tuple(c))
+    g = gbuffer(mesh, cam)
+    paint = [np.where(g.mask, render_tones(rig, g, L, cam), -1).astype(np.int8) for L in lights]
+    keys = [KeySpec("k0", lights[0], (Painting("k0", cam, paint[0]),)),
+            KeySpec("k1", lights[1], (Painting("k1", cam, paint[1]),)),
+            KeySpec("k2", lights[2], (Painting("k2", other, np.zeros((48, 48), np.int8)),))]
+    pairs = between_keys(rig, mesh, keys)
+    assert [(p.a, p.b) for p in pairs] == [("k0", "k1"), ("k1", "k2")]  # on one great circle: no k0 → k2
+    p01, p12 = pairs
+    assert p01.camera == "k0" and p12.camera == "k1"
+    ts = sweep_ts(5)
+    np.testing.assert_allclose(p01.ts, ts)
+    for t, r, pl in zip(ts, p01.rig, p01.plain):
+        L = slerp(lights[0], lights[1], t)
+        np.testing.assert_array_equal(r, render_tones(rig, g, L, cam))
+        np.testing.assert_array_equal(pl, render_tones(rig.replace(edits=()), g, L, cam))
+    np.testing.assert_array_equal(p01.ends[0], paint[0])
+    np.testing.assert_array_equal(p01.ends[1], paint[1])
+    assert p01.ends_painted == (True, True)
+    assert p12.ends_painted == (True, False) and "another camera" in p12.end_labels[1]  # k2 painted elsewhere
+    np.testing.assert_array_equal(p12.ends[1], render_tones(rig, g, lights[2], cam))
+    sweep = slerp(lights[0], lights[1], sweep_ts(17, include_ends=True))
+    assert p01.stability == stability(np.array([render_tones(rig, g, L, cam) for L in sweep]))
+    assert p01.plain_stability == 0.0 and p12.plain_stability == 0.0
+    assert p01.sweep_lights == 17
+    assert p01.angle_deg == pytest.approx(np.degrees(np.arccos(lights[0] @ lights[1])))
+    rows = stability_rows(pairs)
+    assert [(r["a"], r["b"], r["lights"]) for r in rows] == [("k0", "k1", 17), ("k1", "k2", 17)]
+    assert rows[0]["rig"] == pytest.approx(p01.stability, abs=1e-6)
+    # a rig driven by frame has nothing between light keys; one key has no pairs
+    assert between_keys(rig.replace(drive="frame"), mesh, keys) == []
+    assert between_keys(rig, mesh, keys[:1]) == []

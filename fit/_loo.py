@@ -1,0 +1,139 @@
+"""Leave one key out: how well the rig carries to a light it was not fitted at.
+
+For each key ``k`` of a job with at least ``MIN_KEYS`` keys, the rig is
+refitted to the other keys (``fit_rig``, the same settings and init) and the
+refit is scored at key ``k``'s light against key ``k``'s paintings, as
+``run_job`` scores keys (the hard model, outlines off, ``key_metrics``). A key
+that its neighbours predict badly is one where the rig between keys cannot be
+trusted either: the light between two keys is, to the rig, a left-out key.
+
+The cost is one fit per key: ``run_job(..., loo=False)`` and ``shadingrig fit
+--no-loo`` skip it.
+
+Progress events (besides the refits' own ``"key"``/``"stage"`` events, which
+carry ``"loo": <left-out key>``):
+
+- ``{"event": "loo", "key": name, "index": i, "of": K}`` before refit ``i``;
+- ``{"event": "loo_result", "key": name, "index": i, "of": K, "iou": …, "accuracy": …, "seconds": …}`` after it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from shadingrig.render._gbuffer import GBuffer
+from shadingrig.render._mesh import Mesh
+from shadingrig.rigs import Rig, ShadingRigError, Toon
+
+from ._fit import FitOutcome, FitSettings, KeySpec, Progress
+
+MIN_KEYS = 3
+"""Leave-one-key-out runs for jobs with at least this many keys (fewer leave too little to fit)."""
+
+
+def _scored(rig: Rig, mesh: Mesh, key: KeySpec, backend: str, gbuffers: Mapping[str, GBuffer]) -> list[dict[str, Any]]:
+    from shadingrig.render import gbuffer, render_tones
+
+    from ._metrics import key_metrics
+
+    show = rig.replace(toon=rig.toon.replace(outline_threshold=None))
+    rows = []
+    for p in key.paintings:
+        gb = gbuffers.get(p.name) or gbuffer(mesh, p.camera, backend, light=key.light if rig.toon.cast_shadows else None)
+        tones = render_tones(show, gb, key.light, p.camera)
+        labels = np.asarray(p.labels)
+        care = (labels >= 0) & np.asarray(gb.mask, bool)
+        m = key_metrics(tones, labels, care, gb.mask)
+        rows.append({"name": p.name, "iou": round(m["iou"], 5), "accuracy": round(m["accuracy"], 5)})
+    return rows
+
+
+def leave_one_key_out(
+    mesh: Mesh,
+    keys: Sequence[KeySpec],
+    toon: Toon,
+    *,
+    up: str = "Y",
+    settings: FitSettings = FitSettings(),
+    init: Rig | None = None,
+    progress: Progress | None = None,
+    fit: Callable[..., FitOutcome] | None = None,
+    gbuffers: Mapping[str, GBuffer] | None = None,
+) -> list[dict[str, Any]]:
+    """Refit without each key in turn and score the refit at the key left out.
+
+    **Arguments:** as ``fit_rig``'s (``mesh``, ``keys``, ``toon``, ``up``,
+    ``settings``, ``init``), and ``progress`` for the events of the module
+    docstring; ``fit`` replaces ``fit_rig`` (tests, benchmarks); ``gbuffers``: full-size
+    G-buffers by painting name to score with (``FitOutcome.gbuffers``; traced here where
+    missing, at the key's light where the toon casts shadows).
+
+    **Returns:** one row per key, in ``keys`` order: ``key`` (its name),
+    ``iou`` and ``accuracy`` at its light (the worst of its paintings),
+    ``seconds`` (the refit and its scoring), ``edits`` (the refit's), and
+    ``paintings`` (``name``, ``iou``, ``accuracy`` of each). ``[]`` for fewer
+    than ``MIN_KEYS`` keys. A refit that fails with a ``ShadingRigError`` gives
+    a row with ``iou``, ``accuracy`` and ``edits`` ``None`` and the message in ``error``.
+    """
+    if len(keys) < MIN_KEYS:
+        return []
+    if fit is None:
+        from . import _fit
+
+        fit = _fit.fit_rig
+    out = []
+    n = len(keys)
+    for i, key in enumerate(keys):
+        t0 = time.perf_counter()
+        if progress:
+            progress({"event": "loo", "key": key.name, "index": i, "of": n})
+        inner = None if progress is None else _tagged(progress, key.name)
+        others = [k for j, k in enumerate(keys) if j != i]
+        try:
+            outcome = fit(mesh, others, toon, up=up, settings=settings, init=init, name=None, progress=inner)
+            per = _scored(outcome.rig, mesh, key, settings.backend, gbuffers or {})
+        except ShadingRigError as e:  # the fit itself stands: say why this refit could not be made
+            row = {"key": key.name, "iou": None, "accuracy": None, "seconds": round(time.perf_counter() - t0, 3),
+                   "edits": None, "paintings": [], "error": str(e)}
+        else:
+            row = {
+                "key": key.name,
+                "iou": min(r["iou"] for r in per),
+                "accuracy": min(r["accuracy"] for r in per),
+                "seconds": round(time.perf_counter() - t0, 3),
+                "edits": len(outcome.rig.edits),
+                "paintings": per,
+            }
+        out.append(row)
+        if progress:
+            progress({"event": "loo_result", "key": key.name, "index": i, "of": n, "iou": row["iou"],
+                      "accuracy": row["accuracy"], "seconds": row["seconds"], "error": row.get("error")})
+    return out
+
+
+def _tagged(progress: Progress, left_out: str) -> Progress:
+    def cb(ev: dict[str, Any]) -> None:
+        progress({**ev, "loo": left_out})
+
+    return cb
+
+
+def loo_progress_line(ev: Mapping[str, Any]) -> str | None:
+    """The plain progress line of a leave-one-key-out event (``None`` for other events)."""
+    if ev.get("event") == "loo":
+        return f"leave-one-key-out {ev['index'] + 1}/{ev['of']}: refit without {ev['key']}"
+    if ev.get("event") == "loo_result":
+        if ev.get("iou") is None:
+            return f"  without {ev['key']}: no refit ({ev.get('error')})"
+        return (f"  without {ev['key']}: IoU {ev['iou']:.3f} accuracy {ev['accuracy']:.4f} at its light "
+                f"({ev['seconds']:.1f} s)")
+    return None
+
+
+def loo_prefix(ev: Mapping[str, Any]) -> str:
+    """``"  [without K] "`` for a refit's own events, ``""`` for the main fit's."""
+    return f"  [without {ev['loo']}] " if ev.get("loo") else ""
