@@ -5,8 +5,13 @@
 Modes (each runs in its own process, so ``ru_maxrss`` is that solver's peak):
 
 - ``problem``: build the case (``model_case``), the fitter's own start
-  (``_KeySolver.seeds([], max_edits)`` → rows → ``_fixed(rows)`` → raw0) and
-  the full-size level's ``KeyData``; pickle them (NumPy leaves) to ``P.pkl``.
+  (``_RigSolver.seeds(…, max_edits)`` → rows, anchors → ``_fixed`` → raw) and
+  key ``--key``'s block of it, as ``_RigSolver.solve`` hands one key to
+  ``run_stage``: ``_block(fixed, k)``, ``raw[k:k+1]``, the full-size level's
+  pixels, all of them (no working set: ``_block_data(raw, fixed, k, level)``,
+  the key's own row group and those halfway to its neighbours, where the
+  fitter has it, else ``_key_slice(data, k)``) and ``_coupling(raw, k)`` (one
+  zero-weight row for a one-key case); pickle them (NumPy leaves) to ``P.pkl``.
 - ``fit``: ``fit_rig`` on the case, ``--runs`` times in this process
   (the persistent compile cache folder comes from ``SHADINGRIG_JAX_CACHE``).
 - ``lm``: Optimistix LM through the project's ``run_stage`` (first call =
@@ -23,7 +28,8 @@ Modes (each runs in its own process, so ``ru_maxrss`` is that solver's peak):
 
 ``JAX_ENABLE_X64=1`` in a worker's environment runs it in float64.
 
-Every solver starts at the same raw0, runs the same residual (same Anneal) and
+Every solver starts at the same raw0, runs the same residual (``fit._residual.residual``:
+hinge + ridge + the coupling rows; same Anneal, ``couple`` included) and
 stops at ``Σ r² ≤ target`` (``--target``, from the LM run) or at its cap.
 Costs are ``Σ r²`` everywhere (scipy's ``cost`` is half of it).
 """
@@ -93,34 +99,48 @@ def stage_for(index: int, max_steps: int | None):
     return dataclasses.replace(st, level=2, max_steps=max_steps or st.max_steps)
 
 
-def build_problem(seed: int, size: int, edits: int, stage_index: int, path: str) -> dict[str, Any]:
+ARRAYS = ("fixed", "data", "coupling", "raw0")
+"""The pickled problem's array trees (everything else in it is plain)."""
+
+
+def build_problem(seed: int, size: int, edits: int, keys: int, key: int, stage_index: int, path: str) -> dict[str, Any]:
     import jax
 
-    from shadingrig.fit._fit import FitSettings, _KeySolver
+    from shadingrig.fit._fit import FitSettings, _key_slice, _RigSolver
     from shadingrig.fit._synthetic import model_case
 
     t0 = time.perf_counter()
-    case = model_case(seed, size=size, edits=edits, keys=1)
+    case = model_case(seed, size=size, edits=edits, keys=keys)
     t_case = time.perf_counter() - t0
     settings = FitSettings(max_edits=edits)
     t0 = time.perf_counter()
-    ks = _KeySolver(case.mesh, case.keys[0], case.toon, "Y", settings, [], {}, None)
-    rows = ks.seeds([], settings.max_edits)
-    fixed, raw0, e = ks._fixed(rows)
+    rs = _RigSolver(case.mesh, case.keys, case.toon, "Y", settings, [[] for _ in case.keys], {}, None)
+    rows, anchors = rs.seeds([[] for _ in case.keys], [], settings.max_edits)
+    fixed, raw, e = rs._fixed(rows, anchors)
     t_seed = time.perf_counter() - t0
-    data = ks.data[-1]
+    k = key
+    fixed_k, raw0, coupling = rs._block(fixed, k), np.asarray(raw[k : k + 1]), rs._coupling(raw, k)
+    if hasattr(rs, "_block_data"):  # row groups: the key's own pixels, then those halfway to each neighbour
+        data = rs._block_data(raw, fixed, k, rs.n_levels - 1)
+    else:
+        data = _key_slice(rs.data[-1], k)
     st = stage_for(stage_index, None)
     to_np = lambda tree: jax.tree_util.tree_map(np.asarray, tree)  # noqa: E731
     blob = {
         "case": case.name, "seed": seed, "size": size, "edits_truth": len(case.truth.edits), "seeded": e,
-        "free": ks.free, "tau_s": ks.tau_s, "tau_h": ks.tau_h, "n_full": ks.n_full, "n_bucket": int(data.p.shape[0]),
-        "fixed": to_np(fixed), "data": to_np(data), "raw0": np.asarray(raw0),
-        "stage": {"index": stage_index, "margin": st.margin, "mask_softness": st.mask_softness, "reg": st.reg},
-        "levels_px": [len(lv.p) for lv in ks.levels],
+        "keys": rs.K, "key": k, "coupling_rows": int(coupling.weight.shape[0]),
+        "coupling_live": int(np.sum(np.asarray(coupling.weight) > 0)),
+        "free": rs.free, "tau_s": rs.tau_s, "tau_h": rs.tau_h, "n_full": rs.n_full[k], "n_bucket": int(data.p.shape[1]),
+        "groups": int(data.p.shape[0]), "groups_live": int(np.sum(np.asarray(data.weight).sum(axis=1) > 0)),
+        "fixed": to_np(fixed_k), "data": to_np(data), "coupling": to_np(coupling), "raw0": raw0,
+        "stage": {"index": stage_index, "margin": st.margin, "mask_softness": st.mask_softness, "reg": st.reg,
+                  "couple": st.couple},
+        "levels_px": [len(lv.p) for lv in rs.levels[k]],
+        "working_set": bool(rs.uses_working_set(k)),
     }
     with open(path, "wb") as fh:
         pickle.dump(blob, fh)
-    return {k: v for k, v in blob.items() if k not in ("fixed", "data", "raw0")} | {
+    return {k: v for k, v in blob.items() if k not in ARRAYS} | {
         "seconds_case": round(t_case, 2), "seconds_seed": round(t_seed, 2), "raw_shape": list(np.shape(raw0))}
 
 
@@ -129,6 +149,7 @@ class Problem:
     fixed: Any
     data: Any
     anneal: Any
+    coupling: Any
     raw0: np.ndarray
     free: tuple[str, ...]
     three: bool
@@ -136,6 +157,11 @@ class Problem:
     tau_h: float | None
     n_full: int
     info: dict[str, Any]
+
+    @property
+    def args(self) -> tuple:
+        """What the flat residual takes after ``x``: ``(fixed, data, anneal, coupling)``."""
+        return (self.fixed, self.data, self.anneal, self.coupling)
 
 
 def load_problem(path: str) -> Problem:
@@ -149,29 +175,41 @@ def load_problem(path: str) -> Problem:
     dt = jnp.result_type(float)
     to_j = lambda tree: jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.int32 if a.dtype.kind in "iu" else dt), tree)  # noqa: E731
     st = b["stage"]
+    # as fit._solve.run_stage builds it (the coupling is μ = couple · margin²)
     anneal = Anneal(margin=jnp.asarray(st["margin"], dt), mask_softness=jnp.asarray(st["mask_softness"], dt),
                     reg=jnp.asarray(st["reg"], dt), tau_s=jnp.asarray(b["tau_s"], dt),
-                    tau_h=jnp.asarray(0.0 if b["tau_h"] is None else b["tau_h"], dt))
-    info = {k: v for k, v in b.items() if k not in ("fixed", "data", "raw0")}
-    return Problem(to_j(b["fixed"]), to_j(b["data"]), anneal, np.asarray(b["raw0"]), tuple(b["free"]),
+                    tau_h=jnp.asarray(0.0 if b["tau_h"] is None else b["tau_h"], dt),
+                    couple=jnp.asarray(st["couple"] * st["margin"] ** 2, dt))
+    info = {k: v for k, v in b.items() if k not in ARRAYS}
+    return Problem(to_j(b["fixed"]), to_j(b["data"]), anneal, to_j(b["coupling"]), np.asarray(b["raw0"]), tuple(b["free"]),
                    b["tau_h"] is not None, b["tau_s"], b["tau_h"], b["n_full"], info)
 
 
 def naive_pushes_sum(free: tuple[str, ...]):
-    """``Σ_i a_i B_i`` as a user would write it: ``vmap`` of ``edit_push``, summed; no custom_jvp."""
+    """``Σ_i a_i B_i`` over one row group as a user would write it: ``vmap`` of ``edit_push``, summed; no custom_jvp.
+
+    Same signature as ``make_pushes_sum``'s: ``(raw, params, active, anchor, scale, data, softness)``; where the
+    fitter's ``KeyData`` has row groups, each edit plays ``blend_pair(own, partner, w_self)`` as it does there.
+    """
     import jax
     import jax.numpy as jnp
 
     import shadingrig.render._model as model
     from shadingrig.fit._params import unpack_one
 
-    def pushes_sum(raw, fixed, data, softness):
-        def one(raw_i, fixed_i):
-            e = unpack_one(raw_i, fixed_i, free, fixed.scale)
+    from shadingrig.fit import _residual
+
+    grouped = "partner" in _residual.KeyData._fields  # row groups whose edits play blend(own, partner, w_self)
+
+    def pushes_sum(raw, params, active, anchor, scale, data, softness):
+        def one(raw_i, fixed_i, anchor_i, partner_i):
+            e = unpack_one(raw_i, fixed_i, anchor_i, free, scale)
+            if grouped:
+                e = _residual.blend_pair(e, partner_i, data.w_self)
             return model.edit_push(e, data.p, data.n, data.light, data.up, data.forward, softness)
 
-        b = jax.vmap(one)(raw, fixed.params)
-        return jnp.sum(b * fixed.active[:, None], axis=0)
+        b = jax.vmap(one)(raw, params, anchor, data.partner if grouped else anchor)
+        return jnp.sum(b * active[:, None], axis=0)
 
     return pushes_sum
 
@@ -183,29 +221,31 @@ def pushes_for(kind: str, free: tuple[str, ...]):
 
 
 def flat_residual(prob: Problem, kind: str):
-    """``(x_flat, fixed, data, anneal) ↦ r``: the fitter's ``residual`` with the chosen pushes sum."""
+    """``(x_flat, fixed, data, anneal, coupling) ↦ r``: the fitter's ``residual`` (hinge, ridge, coupling
+    rows) with the chosen pushes sum."""
     from shadingrig.fit._residual import residual
 
     shape = prob.raw0.shape
     ps = pushes_for(kind, prob.free)
-    three = prob.three
+    three, free = prob.three, prob.free
 
-    def r(x, fixed, data, anneal):
-        return residual(x.reshape(shape), fixed, data, anneal, ps, three)
+    def r(x, fixed, data, anneal, coupling):
+        return residual(x.reshape(shape), fixed, data, anneal, coupling, ps, three, free)
 
     return r
 
 
 def quality(prob: Problem, raw: np.ndarray) -> dict[str, Any]:
-    """Hard-model (mask softness 0) wrong pixels and shadow IoU at the full-size level."""
+    """Hard-model (mask softness 0) wrong pixels and shadow IoU at the key's own full-size pixels."""
     import jax.numpy as jnp
 
+    from shadingrig.fit import _solve
     from shadingrig.fit._residual import hard_labels
-    from shadingrig.fit._solve import hard_field
 
-    s = hard_field(np.asarray(raw).reshape(prob.raw0.shape), prob.fixed, prob.data, prob.free, prob.three)[: prob.n_full]
+    field = getattr(_solve, "block_hard_field", _solve.hard_field)  # the block's row groups; its own pixels first
+    s = field(np.asarray(raw).reshape(prob.raw0.shape), prob.fixed, prob.data, prob.free, prob.three)[0, : prob.n_full]
     pred = np.asarray(hard_labels(jnp.asarray(s), prob.tau_s, prob.tau_h))
-    lab = np.asarray(prob.data.label)[: prob.n_full]
+    lab = np.asarray(prob.data.label)[0, : prob.n_full]
     a, b = pred == 0, lab == 0
     union = int((a | b).sum())
     return {"wrong_px": int((pred != lab).sum()), "iou": 1.0 if union == 0 else float((a & b).sum()) / union}
@@ -216,7 +256,7 @@ def cost_of(prob: Problem, raw: np.ndarray, kind: str = "project") -> float:
     import jax.numpy as jnp
 
     f = flat_residual(prob, kind)
-    r = jax.jit(f)(jnp.asarray(np.ravel(raw), jnp.result_type(float)), prob.fixed, prob.data, prob.anneal)
+    r = jax.jit(f)(jnp.asarray(np.ravel(raw), jnp.result_type(float)), *prob.args)
     return float(jnp.sum(r * r))
 
 
@@ -229,13 +269,13 @@ def run_lm(prob: Problem, a) -> dict[str, Any]:
     rss0 = maxrss_mib()
     before = log.snapshot()
     t0 = time.perf_counter()
-    res = run_stage(prob.raw0, prob.fixed, prob.data, st, prob.free, prob.tau_s, prob.tau_h)
+    res = run_stage(prob.raw0, prob.fixed, prob.data, prob.coupling, st, prob.free, prob.tau_s, prob.tau_h)
     first = time.perf_counter() - t0
     comp = log.since(before)
     warm = []
     for _ in range(a.repeat):
         t0 = time.perf_counter()
-        res = run_stage(prob.raw0, prob.fixed, prob.data, st, prob.free, prob.tau_s, prob.tau_h)
+        res = run_stage(prob.raw0, prob.fixed, prob.data, prob.coupling, st, prob.free, prob.tau_s, prob.tau_h)
         warm.append(time.perf_counter() - t0)
     out = {"solver": "LM", "first_s": first, "warm_s": min(warm), "warm_all_s": warm, "compile_s": first - min(warm),
            "compile_log": comp, "steps": res.steps, "converged": res.converged, "cost": res.cost,
@@ -249,7 +289,7 @@ def run_lm(prob: Problem, a) -> dict[str, Any]:
         import jax.numpy as jnp
 
         x0 = jnp.asarray(prob.raw0.ravel(), jnp.result_type(float))
-        np.save(a.save_jac, np.asarray(jax.jit(jax.jacfwd(flat_residual(prob, "project")))(x0, prob.fixed, prob.data, prob.anneal)))
+        np.save(a.save_jac, np.asarray(jax.jit(jax.jacfwd(flat_residual(prob, "project")))(x0, *prob.args)))
     out["trajectory"] = None if a.skip_trajectory else lm_trajectory(prob, st.max_steps, a.target)
     return out
 
@@ -279,11 +319,11 @@ def lm_trajectory(prob: Problem, max_steps: int, target: float = 0.0) -> dict[st
     solver = lm_solver(verbose=verbose)
 
     @jax.jit
-    def run(raw0, fixed, data, anneal):
-        raw, sol, cost = solve_scaled(solver, raw0, fixed, data, anneal, prob.free, prob.three, max_steps, ps)
+    def run(raw0, fixed, data, anneal, coupling):
+        raw, sol, cost = solve_scaled(solver, raw0, fixed, data, anneal, coupling, prob.free, prob.three, max_steps, ps)
         return raw, sol.stats["num_steps"], cost
 
-    _, steps, cost = jax.block_until_ready(run(jnp.asarray(prob.raw0, jnp.result_type(float)), prob.fixed, prob.data, prob.anneal))
+    _, steps, cost = jax.block_until_ready(run(jnp.asarray(prob.raw0, jnp.result_type(float)), *prob.args))
     cost = float(cost)
     # step k evaluates (and linearises) the trial point y_k, y_0 the start; the best trial cost so far is the
     # cost of the last accepted point (the trust region only accepts decreases)
@@ -310,7 +350,7 @@ def jacobian_check(prob: Problem, repeat: int = 2, ref_jac: str | None = None) -
     vectors). That pair is timed here (jitted, warm) for the project's
     residual and for the naive one, and the size of the linear map's jaxpr
     is counted: with the custom_jvp in effect it is one contraction against
-    a stored (E, N, P) Jacobian. Also ``jax.jacfwd`` of the project residual
+    a stored (G, E, N, P) Jacobian (G: the block's pixel row groups, 1 for one key). Also ``jax.jacfwd`` of the project residual
     (what TRF gets) and the largest difference between the two Jacobians.
     """
     import jax
@@ -318,7 +358,7 @@ def jacobian_check(prob: Problem, repeat: int = 2, ref_jac: str | None = None) -
     import lineax as lx
 
     x0 = jnp.asarray(prob.raw0.ravel(), jnp.result_type(float))
-    args = (prob.fixed, prob.data, prob.anneal)
+    args = prob.args
     out: dict[str, Any] = {}
     mats: dict[str, np.ndarray] = {}
 
@@ -337,15 +377,17 @@ def jacobian_check(prob: Problem, repeat: int = 2, ref_jac: str | None = None) -
         f = flat_residual(prob, kind)
 
         @jax.jit
-        def lin_matrix(x, fixed, data, anneal, f=f):
-            r, lin = jax.linearize(lambda y: f(y, fixed, data, anneal), x)
+        def lin_matrix(x, fixed, data, anneal, coupling, f=f):
+            r, lin = jax.linearize(lambda y: f(y, fixed, data, anneal, coupling), x)
             return r, lx.FunctionLinearOperator(lin, jax.eval_shape(lambda: x)).as_matrix()
 
         _, lin = jax.linearize(lambda y: f(y, *args), x0)
         jpr = jax.make_jaxpr(lin)(x0)
         row: dict[str, Any] = {
             "linear_map_eqns": len(jpr.jaxpr.eqns),
-            "stored_3d_consts": [tuple(np.shape(c)) for c in jpr.consts if np.ndim(c) >= 3][:6],
+            # (G, E, N, P) with the custom_jvp: the stored edit-by-edit Jacobian (largest first; G = 1 for one key)
+            "stored_3d_consts": [tuple(np.shape(c)) for c in sorted((c for c in jpr.consts if np.ndim(c) >= 3),
+                                                                      key=np.size, reverse=True)][:4],
         }
         (_, m), row["linearize_as_matrix_first_s"], row["linearize_as_matrix_s"] = timed(lin_matrix, repeat if kind == "project" else 1)
         mats[kind] = np.asarray(m)
@@ -377,7 +419,7 @@ def run_trf(prob: Problem, a) -> dict[str, Any]:
     f = flat_residual(prob, a.jac)
     fun_j = jax.jit(f)
     jac_j = jax.jit(jax.jacfwd(f))
-    args = (prob.fixed, prob.data, prob.anneal)
+    args = prob.args
     x0 = prob.raw0.ravel().astype(np.float64)
     rss0 = maxrss_mib()
     log = CompileLog()
@@ -453,10 +495,10 @@ def run_adam(prob: Problem, a) -> dict[str, Any]:
 
     dt = jnp.result_type(float)
     f = flat_residual(prob, a.grad)
-    args = (prob.fixed, prob.data, prob.anneal)
+    args = prob.args
 
-    def loss(x, fixed, data, anneal):
-        r = f(x, fixed, data, anneal)
+    def loss(x, *args):
+        r = f(x, *args)
         return jnp.sum(r * r)
 
     rss0 = maxrss_mib()
@@ -467,8 +509,8 @@ def run_adam(prob: Problem, a) -> dict[str, Any]:
         opt = optax.adam(lr)
 
         @jax.jit
-        def step(x, s, fixed, data, anneal):
-            l, g = jax.value_and_grad(loss)(x, fixed, data, anneal)
+        def step(x, s, *args):
+            l, g = jax.value_and_grad(loss)(x, *args)
             u, s = opt.update(g, s, x)
             return optax.apply_updates(x, u), s, l
 
@@ -524,25 +566,34 @@ def run_adam(prob: Problem, a) -> dict[str, Any]:
 
 # ------------------------------------------------------------------ fit_rig end to end
 def run_fit(a) -> dict[str, Any]:
+    import dataclasses
+
     log = CompileLog()
     from shadingrig.fit import FitSettings, fit_rig
     from shadingrig.fit._synthetic import model_case, score
 
     t0 = time.perf_counter()
-    case = model_case(a.seed, size=a.size, edits=a.edits, keys=1)
+    case = model_case(a.seed, size=a.size, edits=a.edits, keys=a.keys)
     t_case = time.perf_counter() - t0
+    settings = FitSettings(max_edits=a.edits)
+    if a.fit_steps:  # --quick: every stage capped (a smoke run, not the fitter's schedule)
+        settings = dataclasses.replace(settings, schedule=tuple(
+            dataclasses.replace(st, max_steps=min(st.max_steps, a.fit_steps)) for st in settings.schedule))
+    if a.reseed_rounds is not None:
+        settings = dataclasses.replace(settings, reseed_rounds=a.reseed_rounds)
     runs = []
     for i in range(a.runs):
         before = log.snapshot()
         t0 = time.perf_counter()
-        out = fit_rig(case.mesh, case.keys, case.toon, settings=FitSettings(max_edits=a.edits))
+        out = fit_rig(case.mesh, case.keys, case.toon, settings=settings)
         secs = time.perf_counter() - t0
-        rec = out.records[0]
+        rec = out.records[0]  # the rig's stages (every key of a stage in one entry), the same in every record
         m = score(out.rig, case)
         runs.append({"seconds": secs, "solve_s": sum(s["seconds"] for s in rec.stages), "stages": len(rec.stages),
-                     "lm_steps": rec.iterations, "edits": len(out.rig.edits), "iou": m[0]["iou"],
+                     "lm_steps": rec.iterations, "edits": len(out.rig.edits), "iou": min(x["iou"] for x in m),
                      "compile_log": log.since(before), "rss_mib": maxrss_mib()})
-    return {"case": case.name, "case_s": t_case, "runs": runs, "cache_dir": os.environ.get("SHADINGRIG_JAX_CACHE")}
+    return {"case": case.name, "case_s": t_case, "runs": runs, "cache_dir": os.environ.get("SHADINGRIG_JAX_CACHE"),
+            "max_steps": [st.max_steps for st in settings.schedule], "reseed_rounds": settings.reseed_rounds}
 
 
 # ------------------------------------------------------------------ entry
@@ -554,10 +605,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--edits", type=int, default=8)
+    ap.add_argument("--keys", type=int, default=1, help="keys of the model case")
+    ap.add_argument("--key", type=int, default=0, help="problem: the key whose block is solved")
     ap.add_argument("--stage", type=int, default=0)
     ap.add_argument("--runs", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--max-steps", type=int, default=None)
+    ap.add_argument("--fit-steps", type=int, default=None, help="fit: cap every stage's max_steps (smoke runs)")
+    ap.add_argument("--reseed-rounds", type=int, default=None, help="fit: FitSettings.reseed_rounds (default: the fitter's)")
     ap.add_argument("--target", type=float, default=0.0)
     ap.add_argument("--jac", choices=("naive", "project"), default="naive")
     ap.add_argument("--grad", choices=("naive", "project"), default="naive")
@@ -579,7 +634,7 @@ def main(argv=None) -> int:
     t_import = time.perf_counter() - t0
     rss_import = maxrss_mib()
     if a.mode == "problem":
-        out = build_problem(a.seed, a.size, a.edits, a.stage, a.problem)
+        out = build_problem(a.seed, a.size, a.edits, a.keys, a.key, a.stage, a.problem)
     elif a.mode == "fit":
         out = run_fit(a)
     else:

@@ -1,8 +1,13 @@
 """Fit speed on one problem, in one run: ``python benchmarks/fit.py``.
 
 The problem: a model-made target (``model_case(seed, size=256, edits=8,
-keys=1)``), the fitter's own start (``_KeySolver.seeds([], 8)`` → rows →
-``_fixed(rows)`` → raw0). Prints
+keys=1)``), the fitter's own start (``_RigSolver.seeds(…, 8)`` → rows,
+anchors → ``_fixed`` → raw) and one key's block of it, the problem
+``_RigSolver.solve`` hands ``run_stage`` for that key (``_block``,
+``raw[k:k+1]``, the full-size pixels, all of them, no working set:
+``_block_data`` where the fitter has row groups, else ``_key_slice``; and
+``_coupling``: for one key a single zero-weight coupling row).
+Prints
 
 (a) one key end to end: ``fit_rig`` on the case (G-buffers, seeding, the five
     stages of ``DEFAULT_SCHEDULE``, reseeding), cold and warm (second run in
@@ -11,7 +16,8 @@ keys=1)``), the fitter's own start (``_KeySolver.seeds([], 8)`` → rows →
 (b) solvers on one fixed stage at full size (``DEFAULT_SCHEDULE[--stage]``'s
     margin, mask softness and ridge at the full-size level; default 3, the
     first full-size stage the fitter runs), all from
-    the same raw0 on the same residual (``fit._residual.residual``):
+    the same raw0 on the same residual (``fit._residual.residual``: hinge,
+    ridge and the coupling rows, zero-weight for one key):
     Optimistix LM through ``run_stage``; scipy ``least_squares(method="trf")``
     with the jitted residual and ``jax.jit(jax.jacfwd(residual))`` of the
     whole residual written plainly (``Σ vmap(edit_push)``, no custom_jvp: as
@@ -35,6 +41,11 @@ LM's linear solves (lineax → LAPACK) and TRF's SVD run there, and an oversubsc
 OpenBLAS thread pool made one 12k×80 QR 15× slower here, and LM's stage 8×
 slower at a load average of 4; ``--blas-diagnostic`` times LM once more with the
 inherited setting. About 9 minutes on 2 shared cores.
+
+``--quick``: a smoke run of every part (64², 3 edits, 10 LM steps, every
+``fit_rig`` stage capped at 5 steps and one reseed round, short TRF and Adam
+caps, two Adam learning rates); the numbers say that it runs, not how fast the
+fitter is. Most of its few minutes are XLA compiles.
 """
 
 from __future__ import annotations
@@ -92,7 +103,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--edits", type=int, default=8)
+    ap.add_argument("--keys", type=int, default=1, help="keys of the model case (> 1: (b) and (c) solve one key's block "
+                    "with live coupling rows towards its neighbours' seeds)")
+    ap.add_argument("--key", type=int, default=0, help="the key whose block (b) and (c) solve")
     ap.add_argument("--stage", type=int, default=3, help="DEFAULT_SCHEDULE index whose margin/softness/ridge (b) uses, at full size")
+    ap.add_argument("--max-steps", type=int, default=None, help="LM's max_steps in (b) (default: the stage's)")
+    ap.add_argument("--fit-steps", type=int, default=None, help="(a): cap every stage's max_steps (default: the schedule's)")
+    ap.add_argument("--reseed-rounds", type=int, default=None, help="(a): FitSettings.reseed_rounds (default: the fitter's)")
+    ap.add_argument("--lm-repeat", type=int, default=2, help="warm LM runs in (b) (the minimum is shown)")
     ap.add_argument("--blas-threads", default="1", help="OPENBLAS_NUM_THREADS for every worker; 'inherit' leaves it as it is")
     ap.add_argument("--blas-diagnostic", action=argparse.BooleanOptionalAction, default=False,
                     help="also time LM with the inherited OpenBLAS setting (one more LM process, slow where it matters)")
@@ -105,7 +123,11 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-fit", action="store_true", help="leave out (a)")
     ap.add_argument("--keep", default=None, help="folder for the workers' JSON and logs (default: a temporary one)")
     ap.add_argument("--reuse", action="store_true", help="with --keep: print from the JSON already there, rerun only what is missing")
+    ap.add_argument("--quick", action="store_true", help="smoke run: small problem, few steps, short caps (overrides those options)")
     a = ap.parse_args(argv)
+    if a.quick:
+        a.size, a.edits, a.max_steps, a.fit_steps, a.reseed_rounds, a.lm_repeat = 64, 3, 10, 5, 1, 1
+        a.trf_cap, a.adam_sweep, a.adam_sweep_iters, a.adam_sweep_cap, a.adam_iters, a.adam_cap = 10.0, "1e-2,1e-1", 100, 3.0, 300, 5.0
     global REUSE
     REUSE = a.reuse and a.keep is not None
 
@@ -120,13 +142,18 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()
 
     prob_path = tmp / "problem.pkl"
-    common = ["--seed", str(a.seed), "--size", str(a.size), "--edits", str(a.edits), "--stage", str(a.stage)]
-    p = worker("problem", tmp, "--problem", str(prob_path), *common, env=env_solver)
+    common = ["--seed", str(a.seed), "--size", str(a.size), "--edits", str(a.edits), "--keys", str(a.keys), "--stage", str(a.stage)]
+    p = worker("problem", tmp, "--problem", str(prob_path), *common, "--key", str(a.key), env=env_solver)
     st = p["stage"]
     blas = env.get("OPENBLAS_NUM_THREADS", "unset")
+    n_k, n_e, n_p = p["raw_shape"]
+    n_x = n_k * n_e * n_p
+    keys_txt = "one key" if p["keys"] == 1 else f"{p['keys']} keys, key {p['key']}'s block"
     print(f"fit benchmark: {p['case']} at {a.size}², {p['edits_truth']} edits in the target, {p['seeded']} seeded "
-          f"(raw {p['raw_shape'][0]}×{p['raw_shape'][1]}), one key; {p['n_full']} px at full size (bucket {p['n_bucket']}), "
-          f"levels {p['levels_px']} px")
+          f"(raw {n_k}×{n_e}×{n_p}: key × edit bucket × raw numbers), {keys_txt}; {p['n_full']} px at full size "
+          f"(bucket {p['n_bucket']}), levels {p['levels_px']} px; {p['coupling_rows']} coupling row(s) "
+          f"({p['coupling_live']} with weight > 0)"
+          + (f"; {p['groups']} pixel row groups ({p['groups_live']} live: own + in-between)" if p.get("groups", 1) > 1 else ""))
     print(f"JAX {p['jax']}, {os.cpu_count()} CPUs, OPENBLAS_NUM_THREADS={blas}; load average at start "
           f"{load0[0]:.1f} / {load0[1]:.1f} / {load0[2]:.1f} (1/5/15 min)")
     print("Other jobs share this machine: absolute times vary with them; compare the ratios within this run.")
@@ -136,12 +163,16 @@ def main(argv=None) -> int:
     if not a.skip_fit:
         cache = Path(tempfile.mkdtemp(prefix="jaxcache-", dir=tmp))
         env_fit = dict(env, SHADINGRIG_JAX_CACHE=str(cache))
-        f1 = worker("fit", tmp, *common, "--runs", "2", env=env_fit, tag="fit_process1")
-        f2 = worker("fit", tmp, *common, "--runs", "1", env=env_fit, tag="fit_process2")
+        fit_opts = (["--fit-steps", str(a.fit_steps)] if a.fit_steps else []) + (
+            ["--reseed-rounds", str(a.reseed_rounds)] if a.reseed_rounds is not None else [])
+        f1 = worker("fit", tmp, *common, *fit_opts, "--runs", "2", env=env_fit, tag="fit_process1")
+        f2 = worker("fit", tmp, *common, *fit_opts, "--runs", "1", env=env_fit, tag="fit_process2")
         rows = [("process 1, run 1 (cold: compile)", f1["runs"][0]), ("process 1, run 2 (warm)", f1["runs"][1]),
                 ("process 2, run 1 (cache hit)", f2["runs"][0])]
-        print(f"(a) one key end to end: fit_rig, FitSettings(max_edits={a.edits}), fresh compile cache folder; "
-              f"case built outside the timing ({f1['case_s']:.1f} s)")
+        capped = f" (smoke run: stages capped at {f1['max_steps']} steps, {f1['reseed_rounds']} reseed round(s))" if fit_opts else ""
+        print(f"(a) {'one key' if p['keys'] == 1 else str(p['keys']) + ' keys'} end to end: fit_rig, "
+              f"FitSettings(max_edits={a.edits}){capped}, fresh compile cache folder; "
+              f"case built outside the timing ({f1['case_s']:.1f} s); IoU: the worst key's")
         print(f"  {'':34s} {'time s':>8s} {'solve s':>8s} {'stages':>6s} {'LM steps':>8s} {'edits':>5s} {'IoU':>6s} "
               f"{'XLA compile s':>13s} {'compiles':>8s} {'cache hit/miss':>14s} {'peak MiB':>8s}")
         for label, r in rows:
@@ -150,15 +181,20 @@ def main(argv=None) -> int:
                   f"{r['iou']:6.3f} {c['backend_compile_s']:13.1f} {c['backend_compiles']:8d} "
                   f"{c['cache_hits']:>6d}/{c['cache_misses']:<7d} {r['rss_mib']:8.0f}")
         cold, warm, hit = f1["runs"][0]["seconds"], f1["runs"][1]["seconds"], f2["runs"][0]["seconds"]
-        print(f"  compile ≈ cold − warm = {cold - warm:.1f} s (goal ≤ 20 s: {'met' if cold - warm <= 20 else 'NOT met'}); "
+        goal = ("met" if cold - warm <= 20 else "NOT met") if not fit_opts else "not judged on a smoke run"
+        print(f"  compile ≈ cold − warm = {cold - warm:.1f} s (goal ≤ 20 s: {goal}); "
               f"fresh process on the cache: {hit:.1f} s, {hit - warm:+.1f} s over warm "
               f"(XLA compile {f2['runs'][0]['compile_log']['backend_compile_s']:.1f} s vs "
               f"{f1['runs'][0]['compile_log']['backend_compile_s']:.1f} s cold)")
-        print(f"  one key warm: {warm:.1f} s (goal ≤ 5 s on 2 cores: {'met' if warm <= 5 else 'NOT met'})")
+        if p["keys"] == 1 and not fit_opts:
+            print(f"  one key warm: {warm:.1f} s (goal ≤ 5 s on 2 cores: {'met' if warm <= 5 else 'NOT met'})")
+        else:
+            print(f"  warm: {warm:.1f} s (the ≤ 5 s goal is for one key with the fitter's schedule: not judged here)")
         print()
 
     # ------------------------------------------------------------- (b) solvers on one stage
-    lm = worker("lm", tmp, "--problem", str(prob_path), "--repeat", "2", env=env_solver)
+    steps_opt = ["--max-steps", str(a.max_steps)] if a.max_steps else []
+    lm = worker("lm", tmp, "--problem", str(prob_path), "--repeat", str(a.lm_repeat), *steps_opt, env=env_solver)
     target = 1.01 * lm["cost"]
     tgt = ["--target", repr(target)]
     trf_n = worker("trf", tmp, "--problem", str(prob_path), "--jac", "naive", "--time-cap", str(a.trf_cap), *tgt,
@@ -173,7 +209,8 @@ def main(argv=None) -> int:
     # the float64 Jacobian at raw0, the reference for (c)
     env64 = dict(env_solver, JAX_ENABLE_X64="1")
     j64 = tmp / "jacobian_float64.npy"
-    lm64 = worker("lm", tmp, "--problem", str(prob_path), "--repeat", "1", "--save-jac", str(j64), *tgt, env=env64, tag="lm_float64")
+    lm64 = worker("lm", tmp, "--problem", str(prob_path), "--repeat", "1", "--save-jac", str(j64), *steps_opt, *tgt, env=env64,
+                  tag="lm_float64")
     jc = worker("jaccheck", tmp, "--problem", str(prob_path), "--ref-jac", str(j64), env=env_solver)
     lm_blas = None
     if a.blas_diagnostic and a.blas_threads != "inherit":
@@ -182,10 +219,11 @@ def main(argv=None) -> int:
             env_inh["OPENBLAS_NUM_THREADS"] = os.environ["OPENBLAS_NUM_THREADS"]
         else:
             env_inh.pop("OPENBLAS_NUM_THREADS", None)
-        lm_blas = worker("lm", tmp, "--problem", str(prob_path), "--repeat", "1", env=env_inh, tag="lm_blas_inherited")
+        lm_blas = worker("lm", tmp, "--problem", str(prob_path), "--repeat", "1", *steps_opt, env=env_inh, tag="lm_blas_inherited")
 
     sq = lm["start_quality"]
-    print(f"(b) one stage at full size: margin {st['margin']}, mask softness {st['mask_softness']}, ridge {st['reg']:g} "
+    print(f"(b) one stage at full size: margin {st['margin']}, mask softness {st['mask_softness']}, ridge {st['reg']:g}, "
+          f"coupling μ = {st['couple']:g}·margin² "
           f"(DEFAULT_SCHEDULE[{st['index']}] moved to level 2), max {lm['max_steps']} LM steps, {lm.get('dtype', 'float32')} "
           f"as the fitter runs; same raw0 for all "
           f"(Σr² {lm['cost_start']:.4g}, {sq['wrong_px']} wrong px, IoU {sq['iou']:.3f})")
@@ -272,6 +310,8 @@ def main(argv=None) -> int:
           f"LM ≥ 10× faster than Adam: {'' if adam['reached'] else '≥ '}{r_adam:.2f}× "
           f"({'met' if r_adam >= 10 else 'not shown' if not adam['reached'] else 'NOT met'}"
           f"{'; Adam is ' + format(1 / r_adam, '.1f') + '× faster' if adam['reached'] and r_adam < 1 else ''})")
+    if a.quick:
+        print("    (--quick: a smoke problem and capped solvers; the goals are about the default problem, not judged here)")
     t_adam_cost = None if adam["reached"] else lm_time_to(adam["cost"])
     if t_adam_cost:
         print(f"    Adam stopped at its cap above c*; to Adam's own final Σr² {adam['cost']:.4g} LM took {t_adam_cost:.2f} s: "
@@ -281,13 +321,15 @@ def main(argv=None) -> int:
     # ------------------------------------------------------------- (c) the Jacobian inside LM
     jn = jc["naive"]
     print("(c) the custom_jvp inside Optimistix (jac=\"fwd\" → jax.linearize at every LM step, accepted or not):")
-    print(f"  linear map handed to LM: project {jp['linear_map_eqns']} jaxpr equations, stored 3-D arrays {jp['stored_3d_consts']}; "
+    print(f"  linear map handed to LM: project {jp['linear_map_eqns']} jaxpr equations, stored arrays of ≥ 3 axes "
+          f"(largest first) {jp['stored_3d_consts']}; "
           f"naive {jn['linear_map_eqns']} equations, {jn['stored_3d_consts']}")
     print(f"  linearize + as_matrix (one LM step's Jacobian), warm: project {jp['linearize_as_matrix_s']:.3f} s, "
           f"naive {jn['linearize_as_matrix_s']:.3f} s ({jn['linearize_as_matrix_s'] / jp['linearize_as_matrix_s']:.0f}×); "
           f"jax.jacfwd of the project residual {jp['jacfwd_s']:.3f} s")
-    print(f"  LM per step, warm, whole step (Jacobian, Cholesky of Jᵀ J + λ I, J the (M+{p['raw_shape'][0] * p['raw_shape'][1]})×"
-          f"{p['raw_shape'][0] * p['raw_shape'][1]} matrix, residual, loop): {t_lm / max(lm['steps'], 1):.3f} s; the lone "
+    m_rows = p.get("groups", 1) * p["n_bucket"] * (1 if p["tau_h"] is None else 2)
+    print(f"  LM per step, warm, whole step (Jacobian, Cholesky of Jᵀ J + λ I, J the ({m_rows} hinge + {n_x} ridge + "
+          f"{p['coupling_rows'] * n_x} coupling)×{n_x} matrix, residual, loop): {t_lm / max(lm['steps'], 1):.3f} s; the lone "
           "Jacobian timings above come from separate calls, at another moment of the machine's load")
     print(f"  project vs naive Jacobian (float32): max |Δ| {jc['max_abs_diff_project_vs_naive']:.3g} (max |J| {jc['max_abs_jac']:.3g}), "
           f"{jc['rows_over_1pct_of_max']} of {jc['rows']} rows differ by > 1 % of max |J|")

@@ -64,7 +64,7 @@ The margin stops at 0.015 (field units) and the mask softness at 0.02 rad: from 
 perturbed to 67 wrong pixels (model_case 3, 128²), one stage at (0.015, 0.02) comes back to 0 wrong
 pixels, while (0.005, 0.005) stops at 40 and (0.002, 0.003) at 46. A small margin makes a barely
 wrong pixel cost almost nothing, so the solve trades many of them for a few far-wrong ones; the
-hard model is what is scored, and a stage never replaces a better earlier answer (``_KeySolver.solve``).
+hard model is what is scored, and a stage never replaces a better earlier answer (``_RigSolver.solve``).
 Sweep of benchmarks/quality.py's cases at 128²: model IoU median 0.969 → 0.978, worst 0.897 → 0.938
 against the old last stages (0.015, 0.02), (0.002, 0.003) and 100 steps everywhere; most of a
 stage's time is at full size, so the coarse levels take fewer steps.
