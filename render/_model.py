@@ -1,4 +1,4 @@
-"""The Shading Rig model of MODEL.md (version 1) in JAX: pure functions of arrays.
+"""The Shading Rig model of MODEL.md (one edit's push, the same in versions 1 and 2) in JAX: pure functions of arrays.
 
 Everything here is jit-able and differentiable. Arrays are float32 unless
 JAX's x64 mode is on (then float64). One edit's push ``B`` is
