@@ -12,7 +12,7 @@ import pytest
 
 from shadingrig.examples import example_path
 from shadingrig.fit import FitSettings
-from shadingrig.fit._fit import _key_slice, _neighbours, _RigSolver
+from shadingrig.fit._fit import _neighbours, _RigSolver
 from shadingrig.fit._init import FADE_GAIN, Region, group_regions, seed_group
 from shadingrig.fit._params import DEFAULT_FREE, GAIN_MAX, Scale, anchor_frames, pack, position_to_raw, unpack
 from shadingrig.fit._residual import Anneal, make_pushes_sum, residual
@@ -93,7 +93,8 @@ def test_a_key_block_s_jacobian_formed_edit_by_edit_is_autodiff_s(two_key_solver
     dt = jnp.float32
     anneal = Anneal(*(jnp.asarray(x, dt) for x in (0.05, 0.1, 1e-6, rs.tau_s, 0.0, 1e-3)))
     coupling = rs._coupling(raw, 1)
-    fixed1, raw1, data1 = rs._block(fixed, 1), jnp.asarray(raw[1:2], dt), _key_slice(rs.data[0], 1)
+    fixed1, raw1, data1 = rs._block(fixed, 1), jnp.asarray(raw[1:2], dt), rs._block_data(raw, fixed, 1, 0)
+    assert data1.w_self.shape[0] >= 2 and float(data1.w_self[1]) == 0.5  # its own pixels, and halfway to key 0
     ps = make_pushes_sum(rs.free)
     fast = jax.jacfwd(lambda r: residual(r, fixed1, data1, anneal, coupling, ps, False, rs.free))(raw1)
     plain = jax.jacfwd(lambda r: residual(r, fixed1, data1, anneal, coupling, ps.fun, False, rs.free))(raw1)
@@ -113,7 +114,7 @@ def test_coupling_rows_vanish_at_the_neighbour_s_values_and_weigh_closer_keys_mo
     e, p = raw.shape[1:]
     same = np.stack([raw[0], raw[0]])
     coupling = rs._coupling(same, 1)
-    fixed1, data1 = rs._block(fixed, 1), _key_slice(rs.data[0], 1)
+    fixed1, data1 = rs._block(fixed, 1), rs._block_data(same, fixed, 1, 0)
     r = np.asarray(residual(jnp.asarray(same[1:2], dt), fixed1, data1, anneal, coupling, ps, False, rs.free))
     assert np.abs(r[-e * p:]).max() < 1e-6
     moved = same[1:2].copy()
@@ -150,3 +151,24 @@ def test_regions_painted_at_several_keys_are_one_shape_and_seed_one_edit():
     assert rows[0]["gain"] < 0 and rows[1]["gain"] < 0
     assert rows[2]["gain"] == -FADE_GAIN  # not painted at key 2: it starts faint, of its own sign
     assert abs(np.linalg.norm(anchor) - 1.0) < 1e-9 and anchor @ np.array([0.1, 0.3, 1.0]) > 0.9
+
+
+def test_halfway_between_two_keys_the_rows_play_the_blend_of_both(two_key_solver):
+    """The in-between group's field is the rig's as MODEL.md plays it at the halfway light."""
+    from shadingrig.render import render_field
+    from shadingrig.fit._fit import _build_rig
+
+    rs, fixed, raw = two_key_solver
+    assert rs.mids[0] and rs.mids[1]
+    rows = rs._rows(raw, fixed, len(rs.seeds([[] for _ in rs.keys], [], 2)[1]))
+    names = [f"e{i}" for i in range(len(rows[0]))]
+    rig = _build_rig(rs.mesh, rs.keys, rs.toon, "Y", names, rows, [], None)
+    l, lvls, L = rs.mids[0][0]
+    d = rs._block_data(raw, fixed, 0, rs.n_levels - 1)
+    from shadingrig.fit._solve import block_hard_field
+
+    s = block_hard_field(raw[0:1], rs._block(fixed, 0), d, rs.free, False)[1, : len(lvls[-1].p)]
+    gb = lvls[-1].gbufs[0]
+    full = render_field(rig, gb, L)
+    _, flat, _ = lvls[-1].index[0]
+    assert np.allclose(s, full.reshape(-1)[flat], atol=2e-3)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from shadingrig.fit import FitSettings
-from shadingrig.fit._fit import WORKING_SET_MIN, _bucket, _key_slice, _RigSolver
+from shadingrig.fit._fit import WORKING_SET_MIN, _bucket, _RigSolver
 from shadingrig.fit._residual import Anneal, make_pushes_sum, residual
 from shadingrig.fit._solve import Stage, run_stage
 from shadingrig.fit._synthetic import model_case
@@ -20,7 +20,7 @@ def solver_and_start():
     assert rs.uses_working_set(0) and rs.n_full[0] > WORKING_SET_MIN  # the working set is in use at this size
     rows, anchors = rs.seeds([[]], [], 3)
     fixed, raw, _ = rs._fixed(rows, anchors)
-    return rs, fixed, raw, rs._coupling(raw, 0)
+    return rs, fixed, raw, rs._coupling(raw, 0), rs._block_data(raw, fixed, 0, rs.n_levels - 1)
 
 
 def _cost(rs, raw, fixed, data, coupling, margin):
@@ -31,37 +31,38 @@ def _cost(rs, raw, fixed, data, coupling, margin):
 
 
 def test_working_set_is_the_quarter_nearest_the_threshold_and_keeps_the_cost(solver_and_start):
-    rs, fixed, raw, coupling = solver_and_start
-    ws = rs._working_set(raw, fixed, 0)
+    rs, fixed, raw, coupling, data = solver_and_start
+    s = rs._field_raw(raw, fixed)[0]
+    ws = rs._working_set(data, s[None], 0)
     n = rs.n_full[0]
     k = _bucket(n // 4)
     assert ws.p.shape[1] == k < n
 
-    pick = rs.working_set_pixels(raw, fixed, 0)
+    (pick,) = rs.working_set_pixels(s[None], 0)
     picked = np.zeros(n, bool)
     picked[pick] = True
     assert np.array_equal(np.asarray(ws.p[0]), np.asarray(rs.data[-1].p[0])[pick])
-    d = rs.band_distance(0, rs._field_raw(raw, fixed)[0])
+    d = rs.band_distance(rs.levels[0][-1].label, s)
     # every wrong pixel is in (there are fewer than K of them here), and nothing left out is nearer than what is in
     assert 0 < (d < 0).sum() < k and picked[d < 0].all()
     assert d[~picked].min() >= d[picked].max() - 1e-6
 
     # pixels left out have zero hinge residual below their distance: the cost is the full problem's
     margin = 0.9 * float(d[~picked].min())
-    full = _cost(rs, raw, fixed, _key_slice(rs.data[-1], 0), coupling, margin)
+    full = _cost(rs, raw, fixed, data, coupling, margin)
     part = _cost(rs, raw, fixed, ws, coupling, margin)
     assert full > 0
     assert part == pytest.approx(full, rel=1e-4)
 
 
 def test_a_full_size_stage_never_returns_more_wrong_pixels_than_its_start_judged_on_all_pixels(solver_and_start):
-    rs, fixed, raw, coupling = solver_and_start
+    rs, fixed, raw, coupling, data = solver_and_start
     st = Stage(level=2, margin=0.025, mask_softness=0.03, reg=1e-7, max_steps=50)
     before = rs._score_raw(raw, fixed)
-    res = rs._run(raw, fixed, 0, coupling, st, level=2)
+    res = rs._run(raw, fixed, 0, st, level=2)
     assert np.all(np.isfinite(res.raw)) and res.steps > 0
     assert rs._score_raw(res.raw, fixed) < before
     # the same stage on every pixel lands within a few pixels of the working-set answer
-    full = run_stage(raw, fixed, _key_slice(rs.data[-1], 0), coupling, st, rs.free, rs.tau_s, rs.tau_h)
+    full = run_stage(raw, fixed, data, coupling, st, rs.free, rs.tau_s, rs.tau_h)
     n = rs.n_full[0]
     assert abs(rs._score_raw(full.raw, fixed) - rs._score_raw(res.raw, fixed)) * n <= max(10, 0.2 * before * n)
