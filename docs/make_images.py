@@ -10,6 +10,12 @@
    ``tests/run.sh`` creates).
 3. ``demo_fit.png``: from a ``shadingrig demo`` folder (``--demo DIR``): per
    keyframe the painting, the fitted rig and the difference overlay.
+4. ``suzanne_between.png``: issue 9's example, fitted here (``fit_rig`` on
+   ``fit._synthetic.suzanne_stroke_case``, 128², about a minute on 2 cores):
+   one forehead shadow stroke painted at azimuth −60° and +60° (elevation 30°).
+   Top row, the fitted rig: key A's painting, the rig at 5 lights between the
+   keys (``slerp``, ``t = 1/6 … 5/6``), key B's painting; bottom row, the plain
+   toon at the same 7 lights. ``--no-between`` leaves it out.
 """
 
 from __future__ import annotations
@@ -103,10 +109,40 @@ def demo_images(demo: Path) -> None:
     Image.fromarray(_grid(rows)).save(OUT / "demo_fit.png")
 
 
+def between_strip(rig, bc, count: int = 5) -> np.ndarray:
+    """Rig row (key A's painting, the rig at ``count`` lights strictly between the keys, key B's painting)
+    over the plain row (the plain toon at the same lights), cropped to the mesh."""
+    from shadingrig.fit._sweep import sweep_ts
+    from shadingrig.render import gbuffer, render_tones, tone_rgba
+
+    gb = gbuffer(bc.case.mesh, bc.camera)
+    plain = rig.replace(edits=())
+    ts = [0.0, *sweep_ts(count).tolist(), 1.0]
+    paint = [k.paintings[0].labels for k in bc.case.keys]
+    top = [paint[0]] + [render_tones(rig, gb, bc.light(t), bc.camera) for t in ts[1:-1]] + [paint[1]]
+    bottom = [render_tones(plain, gb, bc.light(t), bc.camera) for t in ts]
+    ys, xs = np.nonzero(gb.mask)
+    pad = 2
+    y0, y1 = max(0, ys.min() - pad), min(gb.mask.shape[0], ys.max() + pad + 1)
+    x0, x1 = max(0, xs.min() - pad), min(gb.mask.shape[1], xs.max() + pad + 1)
+    crop = lambda t: _on_white(tone_rgba(rig, np.asarray(t)))[y0:y1, x0:x1]  # noqa: E731
+    return _grid([[crop(t) for t in top], [crop(t) for t in bottom]], gap=4)
+
+
+def suzanne_between_images(size: int = 128) -> None:
+    from shadingrig.fit import FitSettings, fit_rig
+    from shadingrig.fit._synthetic import suzanne_stroke_case
+
+    bc = suzanne_stroke_case(size)
+    rig = fit_rig(bc.case.mesh, bc.case.keys, bc.case.toon, settings=FitSettings(max_edits=8)).rig
+    Image.fromarray(between_strip(rig, bc)).save(OUT / "suzanne_between.png")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--demo", type=Path, default=None, help="a folder written by `shadingrig demo`")
     ap.add_argument("--no-blender", action="store_true")
+    ap.add_argument("--no-between", action="store_true", help="leave out suzanne_between.png (it runs a fit)")
     a = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
     example_images()
@@ -114,6 +150,8 @@ def main() -> int:
         blender_images()
     if a.demo:
         demo_images(a.demo)
+    if not a.no_between:
+        suzanne_between_images()
     return 0
 
 

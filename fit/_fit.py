@@ -669,7 +669,7 @@ class _RigSolver:
             score = self._score_raw(raw, fixed)
             if score < best:
                 best_raw, best = raw.copy(), score
-            info = {"key": "rig", "level": level, "edits": e, "margin": st.margin, "steps": steps,
+            info = {"key": ", ".join(k.name for k in self.keys), "level": level, "edits": e, "margin": st.margin, "steps": steps,
                     "cost": cost, "wrong_px": int(round(score * float(np.mean(self.n_full)))),
                     "wrong_fraction": round(score, 6), "seconds": round(secs, 3)}
             self.stages.append(info)
@@ -798,7 +798,8 @@ def fit_rig(
 
     locked = [locked_at(L) for L in lights]
     if progress:
-        progress({"event": "key", "key": "rig", "index": 0, "of": 1, "warm_start": None, "keys": [k.name for k in keys]})
+        progress({"event": "key", "key": ", ".join(k.name for k in keys), "index": 0, "of": 1, "warm_start": None,
+                  "keys": [k.name for k in keys]})
     rs = _RigSolver(mesh, keys, toon, up, settings, locked, cache, progress, locked_at)
     budget = settings.max_edits - len(locked_edits)
 

@@ -11,11 +11,27 @@ Two families, as the fitter's goals are stated:
 
 Both return a ``Case``: the mesh, the keys with their paintings, and (for
 model cases) the rig that made them.
+
+Between the keys (issue 9; ``benchmarks/between.py``, ``tests/test_between.py``),
+cases painted at a few keys with a known truth at the lights between them,
+each a ``BetweenCase`` (the ``Case``, its one camera, the path of light and
+``truth_at(t)``):
+
+- ``moving_model_case``: model-made edits that move between two keys;
+- ``moving_drawn_case``: shapes drawn in image space that move and resize
+  between two keys;
+- ``moving_keys_case``: 3–5 model-made keys along a path, the edits moving
+  along them (for leave-one-key-out);
+- ``suzanne_stroke_case``: one forehead shadow stroke painted at azimuth −60°
+  and +60° (issue 9's example).
+
+``held_out_iou`` and ``kept_along`` score a rig on them.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -217,3 +233,371 @@ def score(rig: Rig, case: Case) -> list[dict[str, float]]:
             care = (p.labels >= 0) & gb.mask
             out.append(key_metrics(t, p.labels, care, gb.mask))
     return out
+
+
+# ------------------------------------------------------------------ between the keys (issue 9)
+#
+# Cases whose paintings are given at a few keys only, with a known truth at lights *between* the
+# keys: what a rig should play there. Lights between two keys ``A`` and ``B`` are ``slerp(A, B, t)``
+# (``fit._sweep.slerp``): ``t = 0`` is ``A``, ``t = 1`` is ``B``.
+
+
+@dataclass(frozen=True)
+class BetweenCase:
+    """A fit case (paintings at its keys only) and the truth between its keys.
+
+    - ``case``: what the fitter gets (``case.truth`` is the rig that painted the keys, or None).
+    - ``camera``: the one camera of every painting.
+    - ``ends``: the lights ``A`` (``t = 0``) and ``B`` (``t = 1``) of the path between the keys;
+      ``light(t) = slerp(A, B, t)``.
+    - ``key_t``: where each key sits on the path (``(0.0, 1.0)`` for two keys).
+    - ``truth_at``: ``t ↦`` the truth's tone image at ``light(t)`` (−1 off the mesh); at a key's
+      ``t`` it is that key's painting.
+    - ``shape``: for a shape painted in one place at every key (``suzanne_stroke_case``), its pixels
+      (``fit._sweep.region_kept`` measures how much of it a rig keeps along the sweep); else None.
+    """
+
+    case: Case
+    camera: Camera
+    ends: tuple[np.ndarray, np.ndarray]
+    key_t: tuple[float, ...]
+    truth_at: Callable[[float], np.ndarray]
+    shape: np.ndarray | None = None
+
+    @property
+    def name(self) -> str:
+        return self.case.name
+
+    def light(self, t: float) -> np.ndarray:
+        from ._sweep import slerp
+
+        return slerp(self.ends[0], self.ends[1], float(t))
+
+
+def _rotate(v: np.ndarray, axis: np.ndarray, deg: float) -> np.ndarray:
+    """``v`` turned by ``deg`` about the unit ``axis`` (Rodrigues)."""
+    a = math.radians(deg)
+    return v * math.cos(a) + np.cross(axis, v) * math.sin(a) + axis * (axis @ v) * (1.0 - math.cos(a))
+
+
+def _perpendicular(u: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A random unit vector perpendicular to the unit ``u``."""
+    while True:
+        w = rng.normal(size=3)
+        w = w - (w @ u) * u
+        if np.linalg.norm(w) > 1e-3:
+            return _unit(w)
+
+
+def _view_ok(camera: Camera, v: np.ndarray) -> bool:
+    """``_light``'s rule: 40–110° off the view direction and not from far below."""
+    view = _unit(np.asarray(camera.position) - np.asarray(camera.target))
+    ang = math.degrees(math.acos(np.clip(v @ view, -1, 1)))
+    return 40 <= ang <= 110 and v[1] > -0.3
+
+
+def _light_path(camera: Camera, rng: np.random.Generator, lo_deg: float, hi_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Two lights from the camera's side (``_light``'s rule) ``lo_deg``–``hi_deg`` apart, every light of
+    the great circle between them from the camera's side too."""
+    from ._sweep import slerp
+
+    while True:
+        a = _light(camera, rng)
+        ang = float(rng.uniform(lo_deg, hi_deg))
+        b = _unit(_rotate(a, _perpendicular(a, rng), ang))
+        if all(_view_ok(camera, L) for L in slerp(a, b, np.linspace(0.0, 1.0, 9))):
+            return a, b
+
+
+def _moved_key(k: Key, light: np.ndarray, pivot: np.ndarray, swing_deg: float, rng: np.random.Generator) -> Key:
+    """``k`` at another light, its locator swung ``swing_deg`` about ``pivot`` (a random axis, distance
+    within ±3 %), size and gain ×0.85–1.15 (gain keeps its sign), rotation ±15°, anisotropy ±0.08."""
+    v = np.asarray(k.position, np.float64) - pivot
+    r = float(np.linalg.norm(v))
+    u = v / r
+    u2 = _unit(_rotate(u, _perpendicular(u, rng), swing_deg))
+    r2 = r * float(rng.uniform(0.97, 1.03))
+    return k.replace(
+        light=tuple(float(x) for x in light),
+        position=tuple(float(x) for x in pivot + r2 * u2),
+        gain=float(np.clip(k.gain * rng.uniform(0.85, 1.15), -4, 4)),
+        size=float(np.clip(k.size * rng.uniform(0.85, 1.15), 0.03, 1.0)),
+        rotation=float(k.rotation + rng.uniform(-15, 15)),
+        anisotropy=float(np.clip(k.anisotropy + rng.uniform(-0.08, 0.08), 0.0, 0.9)),
+    )
+
+
+def key_between(k0: Key, k1: Key, t: float, pivot, light=None) -> Key:
+    """The edit's parameters a fraction ``t`` of the way from key ``k0`` to key ``k1``: every parameter
+    linear in ``t``; the locator about ``pivot``, its distance linear and its direction by slerp (a
+    locator swung round the head moves along its shell at a steady angle)."""
+    from ._sweep import slerp
+
+    po = np.asarray(pivot, np.float64)
+    v0, v1 = np.asarray(k0.position) - po, np.asarray(k1.position) - po
+    r0, r1 = float(np.linalg.norm(v0)), float(np.linalg.norm(v1))
+    pos = po + ((1.0 - t) * r0 + t * r1) * slerp(v0 / r0, v1 / r1, t)
+    lin = {n: (1.0 - t) * getattr(k0, n) + t * getattr(k1, n)
+           for n in ("gain", "size", "rotation", "bend", "bulge", "anisotropy", "sharpness", "radius", "normal_smoothing")}
+    L = k0.light if light is None else tuple(float(x) for x in light)
+    return k0.replace(light=tuple(float(x) for x in L), position=tuple(float(x) for x in pos), **{n: float(v) for n, v in lin.items()})
+
+
+def _one_key_rig(edits: Sequence[Edit], t: float, light, pivot, toon: Toon, key_t: Sequence[float]) -> Rig:
+    """The truth as a one-key rig at ``t``: each edit's parameters linear in ``t`` between the keys on either side."""
+    kt = list(key_t)
+    j = int(np.clip(np.searchsorted(kt, t, side="right") - 1, 0, len(kt) - 2))
+    f = float(np.clip((t - kt[j]) / (kt[j + 1] - kt[j]), 0.0, 1.0))
+    return Rig(edits=tuple(Edit(e.name, (key_between(e.keys[j], e.keys[j + 1], f, pivot, light),)) for e in edits),
+               pivot=tuple(pivot), toon=toon)
+
+
+def _effect(edits: Sequence[Edit], new: Edit, gb, cam: Camera, pivot, toon: Toon, lights: Sequence[np.ndarray]) -> float:
+    """The smallest, over ``lights`` (one per key of ``new``), fraction of mesh pixels that ``new`` changes."""
+    out = 1.0
+    for ki, L in enumerate(lights):
+        before = Rig(edits=tuple(Edit(e.name, (e.keys[ki],)) for e in edits), pivot=pivot, toon=toon)
+        after = before.replace(edits=before.edits + (Edit(new.name, (new.keys[ki],)),))
+        a, b = render_tones(before, gb, L, cam), render_tones(after, gb, L, cam)
+        out = min(out, float(np.mean(a[gb.mask] != b[gb.mask])))
+    return out
+
+
+def _moving_model(seed: int, size: int, n_keys: int, edits: int | None, mesh_name: str | None, min_effect: float,
+                  spread: tuple[float, float], swing: tuple[float, float], off_path_deg: float, tag: str,
+                  label: int | None = None) -> BetweenCase:
+    """A model-made rig whose edits move along a path of key lights (see ``moving_model_case``)."""
+    from ._sweep import slerp
+
+    rng = np.random.default_rng(seed)
+    mesh_name = mesh_name or MESHES[seed % len(MESHES)]
+    mesh = _mesh(mesh_name)
+    n_edits = int(edits or rng.integers(1, 5))
+    cam = _camera(mesh, mesh_name, size, rng)
+    a, b = _light_path(cam, rng, *spread)
+    # where the keys sit on the path: the ends and, between them, evenly spaced ± a fifth of a gap
+    gap = 1.0 / (n_keys - 1)
+    key_t = [0.0] + [k * gap + float(rng.uniform(-0.2, 0.2)) * gap for k in range(1, n_keys - 1)] + [1.0]
+    axis = _unit(np.cross(a, b))
+    lights = []
+    for k, t in enumerate(key_t):
+        L = slerp(a, b, t)
+        if 0 < k < n_keys - 1 and off_path_deg > 0:  # off the great circle, so that keys make triangles
+            L = _unit(_rotate(L, _unit(np.cross(axis, L)), float(rng.choice([-1, 1]) * rng.uniform(0.5, 1.0) * off_path_deg)))
+        lights.append(L)
+    gb = gbuffer(mesh, cam)
+    po = np.asarray(mesh.centre, np.float64)
+    pivot = tuple(float(x) for x in po)
+    toon = Toon()
+    plain0 = render_tones(Rig(edits=(), pivot=pivot, toon=toon), gb, lights[0], cam)
+    edit_list: list[Edit] = []
+    tries = 0
+    while len(edit_list) < n_edits and tries < 200:
+        tries += 1
+        name = f"e{len(edit_list)}"
+        k0 = _random_edit(name, mesh, gb, plain0, lights[0], rng)
+        total = float(rng.uniform(*swing))
+        end = _moved_key(k0, lights[-1], po, total, rng)
+        ks = [k0] + [key_between(k0, end, t, po, L) for t, L in zip(key_t[1:-1], lights[1:-1])] + [end]
+        new = Edit(name, tuple(ks))
+        if _effect(edit_list, new, gb, cam, pivot, toon, lights) < min_effect:
+            continue
+        edit_list.append(new)
+    truth = Rig(edits=tuple(edit_list), pivot=pivot, toon=toon, interpolation="linear",
+                kappa=kappa_for_keys(np.asarray(lights)), mesh_path=mesh.path, name=f"{tag}_{seed if label is None else label}")
+    key_specs = []
+    for ki, L in enumerate(lights):
+        t = render_tones(truth, gb, L, cam)
+        key_specs.append(KeySpec(f"key{ki}", L, (Painting(f"key{ki}", cam, np.where(gb.mask, t, -1).astype(np.int8)),)))
+    case = Case(f"{tag}_{seed if label is None else label}_{mesh_name}_{len(edit_list)}e_{n_keys}k", mesh, tuple(key_specs), toon, truth)
+
+    def truth_at(t: float) -> np.ndarray:
+        rig = _one_key_rig(edit_list, float(t), slerp(a, b, float(t)), pivot, toon, key_t)
+        return np.where(gb.mask, render_tones(rig, gb, slerp(a, b, float(t)), cam), -1).astype(np.int8)
+
+    return BetweenCase(case, cam, (a, b), tuple(float(t) for t in key_t), truth_at)
+
+
+def moving_model_case(seed: int, size: int = 128, edits: int | None = None, mesh_name: str | None = None,
+                      min_effect: float = 0.005) -> BetweenCase:
+    """A model-made rig on a bundled mesh whose edits *move* between two keys.
+
+    Key lights 40–80° apart, both (and every light between them) from the camera's side. Each edit
+    (1–4) is ``model_case``'s random edit at the first key; at the second its locator is swung
+    8–20° about the pivot (distance within ±3 %), size and gain drift by ×0.85–1.15 (the gain keeps
+    its sign), rotation by ±15°, anisotropy by ±0.08. Every edit changes at least ``min_effect`` of
+    the mesh pixels at both keys. The truth at ``t`` between the keys is the one-key rig whose
+    parameters are linear in ``t`` (``key_between``) under ``light(t)``; the paintings are the truth
+    rig at the two keys (its linear blend plays each key exactly at its own light).
+    """
+    return _moving_model(seed, size, 2, edits, mesh_name, min_effect, (40.0, 80.0), (8.0, 20.0), 0.0, "moving")
+
+
+def moving_keys_case(seed: int, size: int = 128, keys: int | None = None, edits: int | None = None,
+                     mesh_name: str | None = None, min_effect: float = 0.005) -> BetweenCase:
+    """3–5 model-made keys along a path of light, the edits moving along the keys, for leave-one-key-out.
+
+    The path's ends are 70–100° apart (every key then lies within 50° of the keys' mean direction,
+    as MODEL.md's linear blend needs); the keys in between sit near even steps along it (± a fifth of
+    a step) and 2.5–5° off the great circle, to either side at random (so that they make
+    triangles, not one line). Each edit's locator swings 12–30° about the pivot from the first key
+    to the last, its other parameters drifting as in ``moving_model_case``; at every key in between
+    the parameters are linear in the key's place along the path. ``truth_at(t)`` is the same linear
+    in-between at ``light(t)`` on the great circle (the keys between the ends lie a little off it).
+    """
+    rng = np.random.default_rng(50_000 + seed)
+    n = int(keys or rng.integers(3, 6))
+    return _moving_model(20_000 + seed, size, n, edits, mesh_name or MESHES[seed % len(MESHES)], min_effect,
+                         (70.0, 100.0), (12.0, 30.0), 5.0, "keys", label=seed)
+
+
+def _shape_centre(box: tuple[float, float, float, float], seed: int) -> tuple[float, float]:
+    """The centre ``_shape_mask`` draws first (``cx``, then ``cy``, uniform in ``box``) for a generator seeded ``seed``."""
+    g = np.random.default_rng(seed)
+    x0, y0, x1, y1 = box
+    cx = g.uniform(x0, x1)
+    cy = g.uniform(y0, y1)
+    return float(cx), float(cy)
+
+
+def _box_at(box, centre, shift, scale: float, t: float) -> tuple[float, float, float, float]:
+    """``box`` scaled by ``1 + t (scale − 1)`` about ``centre`` and moved by ``t · shift``: a shape drawn in
+    it (same generator seed) has its centre at ``centre + t · shift`` and its size times that factor."""
+    f = 1.0 + t * (scale - 1.0)
+    cx, cy = centre
+    x0, y0, x1, y1 = box
+    dx, dy = t * shift[0], t * shift[1]
+    return (cx + (x0 - cx) * f + dx, cy + (y0 - cy) * f + dy, cx + (x1 - cx) * f + dx, cy + (y1 - cy) * f + dy)
+
+
+def moving_drawn_case(seed: int, size: int = 128, shapes: int | None = None, mesh_name: str | None = None) -> BetweenCase:
+    """Shapes drawn in image space (``_shape_mask``: ellipse, crescent, polygon, stroke) that move and
+    resize between two keys 40–80° apart.
+
+    Each shape (1–2) is drawn at the first key as ``drawn_case`` draws it; at ``t`` it is the same
+    shape (same generator) with its centre moved by ``t`` times a shift of 6–15 % of the mesh's extent
+    in the image and its size times ``1 + t (f − 1)``, ``f`` in 0.75–1.3: centre and size linear in
+    ``t``. It paints ``drawn_case``'s tone, the one the plain template does not have under most of the
+    shape; a shape is kept only where that tone is the same at both keys (it is then the same painted
+    tone at every ``t``), it covers at least 0.5 % of the mesh and changes at least half its pixels at
+    both keys. ``truth_at(t)``: the shapes at ``t`` painted over the plain toon at ``light(t)``.
+    """
+    rng = np.random.default_rng(30_000 + seed)
+    mesh_name = mesh_name or MESHES[seed % len(MESHES)]
+    mesh = _mesh(mesh_name)
+    cam = _camera(mesh, mesh_name, size, rng)
+    a, b = _light_path(cam, rng, 40.0, 80.0)
+    gb = gbuffer(mesh, cam)
+    pivot = tuple(float(x) for x in mesh.centre)
+    toon = Toon()
+    plain = Rig(edits=(), pivot=pivot, toon=toon)
+
+    def template(t: float) -> np.ndarray:
+        from ._sweep import slerp
+
+        return render_tones(plain, gb, slerp(a, b, float(t)), cam).astype(np.int8)
+
+    ys, xs = np.nonzero(gb.mask)
+    ext = float(min(np.ptp(xs), np.ptp(ys)))
+    box = (xs.min() + 0.15 * np.ptp(xs), ys.min() + 0.15 * np.ptp(ys), xs.max() - 0.15 * np.ptp(xs), ys.max() - 0.15 * np.ptp(ys))
+    kinds = ("ellipse", "crescent", "polygon", "stroke")
+    n = int(shapes or rng.integers(1, 3))
+    t0, t1 = template(0.0), template(1.0)
+    n_mesh = int(gb.mask.sum())
+    drawn: list[tuple[str, int, tuple[float, float], tuple[float, float], float, int]] = []
+    tries = 0
+    while len(drawn) < n and tries < 100:
+        tries += 1
+        kind = kinds[(seed + len(drawn)) % len(kinds)]
+        g = int(rng.integers(2**31))
+        centre = _shape_centre(box, g)
+        ang = float(rng.uniform(0, 2 * math.pi))
+        dist = float(rng.uniform(0.06, 0.15)) * ext
+        shift = (dist * math.cos(ang), dist * math.sin(ang))
+        scale = float(rng.uniform(0.75, 1.3))
+        m0 = _shape_mask(kind, size, size, box, np.random.default_rng(g)) & gb.mask
+        m1 = _shape_mask(kind, size, size, _box_at(box, centre, shift, scale, 1.0), np.random.default_rng(g)) & gb.mask
+        if min(m0.sum(), m1.sum()) < 0.005 * n_mesh:
+            continue
+        tone0 = 1 if np.median(t0[m0]) == 0 else 0
+        tone1 = 1 if np.median(t1[m1]) == 0 else 0
+        if tone0 != tone1 or np.mean(t0[m0] != tone0) < 0.5 or np.mean(t1[m1] != tone1) < 0.5:
+            continue
+        drawn.append((kind, g, centre, shift, scale, tone0))
+
+    def truth_at(t: float) -> np.ndarray:
+        labels = template(t)
+        for kind, g, centre, shift, scale, tone in drawn:
+            m = _shape_mask(kind, size, size, _box_at(box, centre, shift, scale, float(t)), np.random.default_rng(g)) & gb.mask
+            labels[m] = tone
+        return np.where(gb.mask, labels, -1).astype(np.int8)
+
+    keys = tuple(KeySpec(f"key{i}", L, (Painting(f"key{i}", cam, truth_at(float(i))),)) for i, L in enumerate((a, b)))
+    names = "+".join(d[0] for d in drawn)
+    case = Case(f"movingdrawn_{seed}_{mesh_name}_{names}", mesh, keys, toon, None)
+    return BetweenCase(case, cam, (a, b), (0.0, 1.0), truth_at)
+
+
+STROKE_LIGHTS = ((-60.0, 30.0), (60.0, 30.0))
+"""``suzanne_stroke_case``'s key lights, (azimuth, elevation) in degrees."""
+
+
+def suzanne_stroke(size: int = 128) -> tuple[Mesh, Camera, np.ndarray]:
+    """Suzanne, a camera in front of her (a little above), and a shadow stroke across her forehead
+    (a polyline of five points placed relative to the mesh's extent in the image, 6 % of it thick)."""
+    from PIL import Image, ImageDraw
+
+    mesh = _mesh("suzanne")
+    cam = Camera.framing(mesh, size, size, direction=(0.0, 0.15, 1.0), fov=30)
+    gb = gbuffer(mesh, cam)
+    ys, xs = np.nonzero(gb.mask)
+    x0, y0, w, h = xs.min(), ys.min(), np.ptp(xs), np.ptp(ys)
+    pts = [(x0 + w * fx, y0 + h * fy) for fx, fy in ((0.36, 0.16), (0.44, 0.11), (0.52, 0.10), (0.60, 0.12), (0.66, 0.17))]
+    im = Image.new("L", (size, size), 0)
+    ImageDraw.Draw(im).line(pts, fill=255, width=max(3, int(round(0.06 * w))), joint="curve")
+    return mesh, cam, (np.asarray(im) > 127) & gb.mask
+
+
+def suzanne_stroke_case(size: int = 128) -> BetweenCase:
+    """Issue 9's example: Suzanne, the same forehead shadow stroke (image space, one camera) painted at
+    azimuth −60° and +60°, elevation 30°, over the plain toon. The truth between the keys is the same
+    stroke over the plain toon at ``light(t)``; ``shape`` is the stroke's pixels."""
+    from shadingrig.rigs import light_from_angles
+
+    mesh, cam, stroke = suzanne_stroke(size)
+    gb = gbuffer(mesh, cam)
+    toon = Toon()
+    plain = Rig(edits=(), pivot=tuple(float(x) for x in mesh.centre), toon=toon)
+    a, b = (np.asarray(light_from_angles(az, el), np.float64) for az, el in STROKE_LIGHTS)
+
+    def truth_at(t: float) -> np.ndarray:
+        from ._sweep import slerp
+
+        labels = render_tones(plain, gb, slerp(a, b, float(t)), cam).astype(np.int8)
+        labels[stroke] = 0
+        return np.where(gb.mask, labels, -1).astype(np.int8)
+
+    keys = tuple(KeySpec(f"az{int(az):+d}", L, (Painting(f"az{int(az):+d}", cam, truth_at(float(i))),))
+                 for i, ((az, _), L) in enumerate(zip(STROKE_LIGHTS, (a, b))))
+    case = Case("suzanne_stroke", mesh, keys, toon, None)
+    return BetweenCase(case, cam, (a, b), (0.0, 1.0), truth_at, stroke)
+
+
+def held_out_iou(rig: Rig, bc: BetweenCase, ts: Sequence[float] = (0.25, 0.5, 0.75)) -> list[float]:
+    """The rig's shadow IoU against ``bc``'s truth at ``light(t)`` for each ``t`` (over the mesh)."""
+    from ._metrics import shadow_iou
+
+    gb = gbuffer(bc.case.mesh, bc.camera)
+    return [shadow_iou(render_tones(rig, gb, bc.light(t), bc.camera), bc.truth_at(t), gb.mask) for t in ts]
+
+
+def kept_along(rig: Rig, bc: BetweenCase, count: int = 17) -> np.ndarray:
+    """For a case with a ``shape``: the fraction of its pixels in shadow at each of ``count`` lights from
+    key to key (``slerp``, the keys included)."""
+    from ._sweep import region_kept, sweep_ts
+
+    if bc.shape is None:
+        raise ValueError(f"{bc.name} has no shape painted in one place")
+    gb = gbuffer(bc.case.mesh, bc.camera)
+    tones = np.asarray([render_tones(rig, gb, bc.light(t), bc.camera) for t in sweep_ts(count, include_ends=True)])
+    return region_kept(tones, bc.shape)
