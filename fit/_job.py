@@ -79,6 +79,8 @@ class FitOptions:
       converged (default 0.9).
     - ``backend``: G-buffer backend, ``"mitsuba"`` (default) or ``"embree"``.
     - ``seed``: random seed of the fit (initialisation, restarts).
+    - ``loo``: whether jobs with 3 keys or more are refitted without each key and
+      scored there (leave-one-key-out, K extra fits; default true).
     - ``extra``: every other key of the block, as written, for the solver.
 
     Constructing one checks every value and raises ``ShadingRigError``.
@@ -89,10 +91,13 @@ class FitOptions:
     min_iou: float = 0.9
     backend: Backend = "mitsuba"
     seed: int = 0
+    loo: bool = True
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         problems = _fit_problems(self.max_edits, self.free, self.min_iou, self.backend, self.seed, "fit")
+        if not isinstance(self.loo, bool):
+            problems.append(f"fit.loo must be true or false, got {self.loo!r}")
         if problems:
             raise ShadingRigError("; ".join(problems))
         object.__setattr__(self, "free", tuple(self.free))
@@ -119,6 +124,7 @@ class FitOptions:
             "min_iou": self.min_iou,
             "backend": self.backend,
             "seed": self.seed,
+            "loo": self.loo,
         }
         d.update(_plain(self.extra))
         return d

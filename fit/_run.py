@@ -90,10 +90,7 @@ def loo_from_job(job: Job, loo: bool | None = None) -> bool:
     """
     if loo is not None:
         return bool(loo)
-    v = job.fit_options.extra.get("loo", True)
-    if not isinstance(v, bool):
-        raise ShadingRigError(f"{job.path}: fit.loo must be true or false, got {v!r}")
-    return v
+    return job.fit_options.loo
 
 
 def run_job(
