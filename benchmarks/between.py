@@ -1,7 +1,8 @@
 """The rig between its keys: held-out lights, leave-one-key-out and a painted stroke, against two baselines and today's fitter.
 
     python benchmarks/between.py [--quick] [--cases N] [--size 128] [--json OUT.json]
-                                 [--old-commit feda408 | --no-old] [--keep DIR]
+                                 [--old-commit feda408 | --no-old] [--new-commit C] [--no-loo]
+                                 [--todo-margin 0.2] [--keep DIR [--reuse | --no-fit]]
 
 Issue 9's measure of what a rig plays between the painted keys. All cases are
 at 128² (``--size``) on the bundled meshes, from ``fit._synthetic``:
@@ -31,8 +32,9 @@ Every held-out light is scored for
       ``o_k`` in the key's camera image that makes the plain toon match the
       painting, ``o_k = τ − D_k ∓ m`` where the painting disagrees with
       ``D_k = n · L_k`` (``−m`` to paint shadow, ``+m`` light; ``m =
-      TODO_MARGIN`` = 0.2, ``--todo-margin``), 0 elsewhere, blended over light with the rig's weights
-      (MODEL.md v2 linear, ``rigs._interp.linear_weights``) and added to
+      TODO_MARGIN`` = 0.2, ``--todo-margin``), 0 elsewhere, blended over
+      light with the rig's weights (MODEL.md v2 linear,
+      ``rigs._interp.linear_weights``) and added to
       ``n · L``: ``S = n · L + Σ_k w_k(L) o_k``. Exact at every key by
       construction. (Every case here has one camera for all its keys.)
 (iv)  today's fitter ("old"): the tree at ``--old-commit`` (default feda408,
@@ -43,14 +45,18 @@ Every held-out light is scored for
 
 Per case the worst of the three held-out lights is what the goals speak of:
 model-made median ≥ 0.97 and worst ≥ 0.93; drawn median ≥ 0.92 and worst ≥
-0.85; the rig beats both baselines on every case; the stroke keeps ≥ 80 % of
-its pixels at every light of the sweep. Also printed: each fit's IoU at its
-own keys (min over keys) and the fit time against today's fitter on the same
-jobs: each fitter runs in its own process (``benchmarks/_betweenfit.py``,
-one warm-up fit first) and the two take the same jobs in turn, one job at a
-time, alternating which goes first; the ratio is new / old, with and without
-the XLA compile seconds JAX reports. Other jobs may share the machine: compare the
-ratio within one run. ``--quick``: 2 + 2 cases, one 3-key case and the stroke.
+0.85; the rig beats both baselines on every case (the stroke's included);
+the stroke keeps ≥ 80 % of its pixels at every light of the sweep. Also
+printed: each fit's IoU at its own keys (min over keys) and the fit time
+against today's fitter on the same jobs: each fitter runs in its own process
+(``benchmarks/_betweenfit.py``, one warm-up fit first) and the two take the
+same jobs in turn, one job at a time, alternating which goes first; the ratio
+is new / old, with and without the XLA compile seconds JAX reports. Other
+jobs may share the machine: compare the ratio within one run.
+
+``--quick``: 2 + 2 cases, one 3-key case and the stroke. ``--keep DIR
+--reuse`` resumes a run (fits already in DIR are read back); ``--keep DIR
+--no-fit`` prints from what DIR holds, leaving out cases without fits.
 """
 
 from __future__ import annotations
@@ -114,6 +120,7 @@ def job_of(name: str, case, keys=None) -> dict:
 def package_from_commit(commit: str, dest: Path) -> Path:
     """``commit``'s sources laid out as an importable ``shadingrig`` package under ``dest``; returns the folder
     to put first on ``sys.path``. The layout is the commit's own ``[tool.setuptools.package-dir]``."""
+    shutil.rmtree(dest, ignore_errors=True)
     src, top = dest / "src", dest / "pkg"
     src.mkdir(parents=True)
     cfg = tomllib.loads(subprocess.run(["git", "-C", str(ROOT), "show", f"{commit}:pyproject.toml"], check=True,
@@ -128,26 +135,45 @@ def package_from_commit(commit: str, dest: Path) -> Path:
 
 
 class Fitter:
-    """One ``_betweenfit.py`` process (with ``pythonpath`` first on ``sys.path``) that fits ``jobs`` on request."""
+    """One ``_betweenfit.py`` process that fits ``jobs`` on request, started at the first job it must fit.
 
-    def __init__(self, tag: str, jobs: list[dict], tmp: Path, pythonpath: Path | None):
-        self.tag, self.out = tag, tmp / tag
+    ``pythonpath`` (a callable, called then) gives the folder to put first on ``sys.path``, or None for
+    the working tree. With ``reuse``, a job whose result is already in ``tmp/<tag>/`` (from a run with
+    the same job names) is read back instead of fitted; with ``fit=False`` nothing is fitted at all
+    (``run`` returns None for a job with no result there).
+    """
+
+    def __init__(self, tag: str, jobs: list[dict], tmp: Path, pythonpath, reuse: bool = False, fit: bool = True):
+        self.tag, self.jobs, self.tmp, self.pythonpath, self.fit = tag, jobs, tmp, pythonpath, fit
+        self.out = tmp / tag
+        names = [j["name"] for j in jobs]
+        names_path = tmp / f"{tag}.names.json"
+        same = reuse and names_path.exists() and json.loads(names_path.read_text()) == names
+        if not same:
+            shutil.rmtree(self.out, ignore_errors=True)
         self.out.mkdir(parents=True, exist_ok=True)
-        jp = tmp / f"{tag}.pkl"
+        names_path.write_text(json.dumps(names))
+        info_path = tmp / f"{tag}.info.json"
+        self.info = json.loads(info_path.read_text()) if same and info_path.exists() else {"package": "not started"}
+        self.proc = None
+
+    def _start(self) -> None:
+        jp = self.tmp / f"{self.tag}.pkl"
         with open(jp, "wb") as fh:
-            pickle.dump(jobs, fh)
+            pickle.dump(self.jobs, fh)
         env = os.environ.copy()
         env.setdefault("OPENBLAS_NUM_THREADS", "1")
-        if pythonpath is not None:
-            env["PYTHONPATH"] = str(pythonpath) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        self.log_path = tmp / f"{tag}.log"
-        self.log = open(self.log_path, "w")
+        top = self.pythonpath() if self.pythonpath else None
+        if top is not None:
+            env["PYTHONPATH"] = str(top) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self.log_path = self.tmp / f"{self.tag}.log"
+        self.log = open(self.log_path, "a")
         self.proc = subprocess.Popen([sys.executable, str(WORKER), str(jp), str(self.out), "--warmup"], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=self.log, env=env, cwd=str(tmp), text=True, bufsize=1)
-        hello = self._line()
-        self.info = json.loads(hello)
-        if pythonpath is not None and not self.info["package"].startswith(str(pythonpath)):
-            raise RuntimeError(f"{tag}: imported shadingrig from {self.info['package']}, not from {pythonpath}")
+                                     stdout=subprocess.PIPE, stderr=self.log, env=env, cwd=str(self.tmp), text=True, bufsize=1)
+        self.info = json.loads(self._line())
+        (self.tmp / f"{self.tag}.info.json").write_text(json.dumps(self.info))
+        if top is not None and not self.info["package"].startswith(str(top)):
+            raise RuntimeError(f"{self.tag}: imported shadingrig from {self.info['package']}, not from {top}")
 
     def _line(self) -> str:
         line = self.proc.stdout.readline()
@@ -156,19 +182,27 @@ class Fitter:
             raise RuntimeError(f"{self.tag} fitter ended (rc {self.proc.wait()}):\n{self.log_path.read_text()[-3000:]}")
         return line.strip()
 
-    def run(self, i: int) -> dict:
+    def run(self, i: int) -> dict | None:
+        done = self.out / f"{i}.json"
+        if done.exists():
+            return json.loads(done.read_text())
+        if not self.fit:
+            return None
+        if self.proc is None:
+            self._start()
         self.proc.stdin.write(f"{i}\n")
         self.proc.stdin.flush()
         got = self._line()
         assert got == f"done {i}", got
-        return json.loads((self.out / f"{i}.json").read_text())
+        return json.loads(done.read_text())
 
     def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.stdin.write("\n")
-            self.proc.stdin.flush()
-            self.proc.wait(timeout=60)
-        self.log.close()
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                self.proc.stdin.write("\n")
+                self.proc.stdin.flush()
+                self.proc.wait(timeout=60)
+            self.log.close()
 
 
 # ------------------------------------------------------------------ scoring
@@ -418,8 +452,12 @@ def main(argv=None) -> int:
     ap.add_argument("--no-loo", action="store_true", help="leave the leave-one-key-out fits out")
     ap.add_argument("--todo-margin", type=float, default=TODO_MARGIN, help="the Todo baseline's margin past the threshold")
     ap.add_argument("--keep", default=None, help="folder for the jobs, the workers' JSON and logs (default: a temporary one)")
+    ap.add_argument("--reuse", action="store_true", help="with --keep: read back the fits already there, fit only the rest")
+    ap.add_argument("--no-fit", action="store_true", help="with --keep: print from the fits already there, leave out cases without")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
+    if (a.reuse or a.no_fit) and not a.keep:
+        ap.error("--reuse and --no-fit need --keep DIR")
     n_model = n_drawn = 2 if a.quick else a.cases
     n_keys = 0 if a.no_loo else 1 if a.quick else max(1, math.ceil(a.cases / 3))
 
@@ -434,11 +472,10 @@ def main(argv=None) -> int:
     print(f"between-the-keys benchmark at {a.size}²: {n_model} model-made, {n_drawn} drawn, the Suzanne stroke, "
           f"{n_keys} multi-key case(s) for leave-one-key-out ({sum(len(bc.case.keys) for bc in cases['keys'])} more fits); max_edits {MAX_EDITS}; "
           f"{os.cpu_count()} CPUs, load average at start {load0[0]:.1f}; Todo margin {a.todo_margin}")
-    new = Fitter("new", timed + loo_jobs, tmp, package_from_commit(a.new_commit, tmp / "new-src") if a.new_commit else None)
-    old = None if a.no_old else Fitter("old", timed, tmp, package_from_commit(a.old_commit, tmp / "old-src"))
-    print(f"fitter: {a.new_commit or 'the working tree'} ({new.info['package']}); today's: "
-          + ("left out" if old is None else f"{a.old_commit} ({old.info['package']})")
-          + "; the two take the timed jobs in turn, one at a time", flush=True)
+    reuse, fit = a.reuse or a.no_fit, not a.no_fit
+    new = Fitter("new", timed + loo_jobs, tmp, (lambda: package_from_commit(a.new_commit, tmp / "new-src")) if a.new_commit else None,
+                 reuse, fit)
+    old = None if a.no_old else Fitter("old", timed, tmp, lambda: package_from_commit(a.old_commit, tmp / "old-src"), reuse, fit)
     by_new: dict = {}
     by_old: dict = {}
     try:
@@ -453,21 +490,32 @@ def main(argv=None) -> int:
         new.close()
         if old is not None:
             old.close()
+    print(f"fitter: {a.new_commit or 'the working tree'} ({new.info['package']}); today's: "
+          + ("left out" if old is None else f"{a.old_commit} ({old.info['package']})")
+          + "; the two took the timed jobs in turn, one at a time" + (" (fits read back from --keep)" if reuse else ""))
     print()
     header()
-    rows = []
+    rows, missing = [], []
     for kind, bc in held:
+        if by_new.get(bc.name) is None or (old is not None and by_old.get(bc.name) is None):
+            missing.append(bc.name)
+            continue
         rows.append(held_out_row(kind, bc, by_new[bc.name], by_old.get(bc.name), a.todo_margin))
         print_row(rows[-1])
     for bc in cases["keys"]:
+        if by_new.get(bc.name) is None or by_new.get(f"{bc.name}-loo") is None or (old is not None and by_old.get(bc.name) is None):
+            missing.append(bc.name)
+            continue
         rows.append(loo_row(bc, by_new[bc.name], by_old.get(bc.name), by_new[f"{bc.name}-loo"], a.todo_margin))
         print_row(rows[-1])
     print()
+    if missing:
+        print(f"left out (no fit in {tmp}): {', '.join(missing)}")
     summ = summary(rows, bool(by_old))
     print(f"({time.perf_counter() - t_all:.0f} s in all; load average at the end {os.getloadavg()[0]:.1f})")
     if a.json:
         with open(a.json, "w") as fh:
-            json.dump({"summary": summ, "rows": rows, "size": a.size, "old_commit": None if a.no_old else a.old_commit,
+            json.dump({"summary": summ, "rows": rows, "left_out": missing, "size": a.size, "old_commit": None if a.no_old else a.old_commit,
                        "todo_margin": a.todo_margin}, fh, indent=2)
     return 0
 
