@@ -4,7 +4,7 @@ Each stage runs ``optimistix.least_squares`` with ``LevenbergMarquardt``
 (forward-mode Jacobian, formed edit by edit and key by key:
 ``fit._residual``; normal equations by Cholesky; variables scaled by their
 column norms) on one pyramid level, from the previous stage's answer. The
-stage's margin, mask softness, ridge and coupling are traced scalars, so a
+stage's margin, mask softness, ridge, coupling and step budget are traced, so a
 problem shape (key count, pixel bucket, edit bucket, neighbour pairs, free
 parameters, tone count) compiles once and is reused by every stage and fit
 in the process; JAX's persistent compilation cache keeps it across processes.
@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Callable
 
 import equinox as eqx
 import jax
@@ -38,8 +39,8 @@ COUPLE = 0.05
 class Stage:
     """One annealing stage: pyramid level (index), margin, mask softness (rad), ridge, LM steps, coupling.
 
-    ``max_steps`` is static for Optimistix: each (level, value) pair compiles once, so keep one value per level.
-    The coupling of neighbouring keys is ``μ = couple · margin²``: it keeps its weight against the hinge,
+    ``max_steps`` is a traced step budget (``StepBudget``): stages of any length share one compiled
+    solve per problem shape; at most ``MAX_STEPS``. The coupling of neighbouring keys is ``μ = couple · margin²``: it keeps its weight against the hinge,
     whose cost scales with the margin squared.
     """
 
@@ -49,6 +50,10 @@ class Stage:
     reg: float = 1e-4
     max_steps: int = 100
     couple: float = COUPLE
+
+
+MAX_STEPS = 1000
+"""The static bound of every solve's loop; a stage's ``max_steps`` is a traced budget below it."""
 
 
 DEFAULT_SCHEDULE: tuple[Stage, ...] = (
@@ -114,14 +119,49 @@ def lm_solver(verbose=None) -> optx.LevenbergMarquardt:
                                                                           high_constant=3.5, low_constant=0.25))
 
 
+class StepBudget(optx.AbstractLeastSquaresSolver):
+    """``solver`` stopped after ``options["budget"]`` steps, a traced integer.
+
+    Optimistix's ``max_steps`` is static: every value compiles the whole solve again (≈ 10–25 s on
+    2 cores for the rig's LM). With the budget traced, stages of 25, 50, 60 or 100 steps share one
+    program; the inner solver's iterates are unchanged, and a solve stopped by its budget reports
+    ``nonlinear_max_steps_reached`` as one stopped by ``max_steps`` does.
+    """
+
+    solver: optx.AbstractLeastSquaresSolver
+    rtol: float
+    atol: float
+    norm: Callable
+
+    def __init__(self, solver: optx.AbstractLeastSquaresSolver):
+        self.solver, self.rtol, self.atol, self.norm = solver, solver.rtol, solver.atol, solver.norm
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        return self.solver.init(fn, y, args, options, f_struct, aux_struct, tags), jnp.array(0)
+
+    def step(self, fn, y, args, options, state, tags):
+        inner, n = state
+        y, inner, aux = self.solver.step(fn, y, args, options, inner, tags)
+        return y, (inner, n + 1), aux
+
+    def terminate(self, fn, y, args, options, state, tags):
+        inner, n = state
+        done, result = self.solver.terminate(fn, y, args, options, inner, tags)
+        spent = n >= options["budget"]
+        return done | spent, optx.RESULTS.where(done | ~spent, result, optx.RESULTS.nonlinear_max_steps_reached)
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return self.solver.postprocess(fn, y, aux, args, options, state[0], tags, result)
+
+
 def solve_scaled(solver, raw0, fixed: Fixed, data: KeyData, anneal: Anneal, coupling: Coupling, free: tuple[str, ...],
-                 three_tones: bool, max_steps: int, pushes_sum=None):
+                 three_tones: bool, max_steps, pushes_sum=None):
     """LM on the rig's residual in scaled variables ``z = d ⊙ raw`` (traceable; ``jit`` it).
 
     ``d``: the raw numbers' column norms at the start (``column_norms``), floored at ``_SCALE_FLOOR``
     of the largest: LM's ``λ I`` damping then weighs every parameter by its influence on the field,
     so weak ones (anisotropy, bend, bulge) move as readily as position (Marquardt's scaling, fixed
-    for the solve). Returns ``(raw, optimistix solution, Σ r²)``.
+    for the solve). ``max_steps`` may be traced (``StepBudget``). Returns ``(raw, optimistix solution, Σ r²)``.
     """
     pushes_sum = pushes_sum or make_pushes_sum(free)
 
@@ -133,18 +173,19 @@ def solve_scaled(solver, raw0, fixed: Fixed, data: KeyData, anneal: Anneal, coup
     d = jnp.maximum(norms, _SCALE_FLOOR * jnp.max(norms))
     d = jnp.where(fixed.active[None, :, None] > 0, d, 1.0)
     args = (fixed, data, anneal, coupling, d)
-    sol = optx.least_squares(fn, solver, raw0 * d, args=args, max_steps=max_steps, throw=False)
+    sol = optx.least_squares(fn, StepBudget(solver), raw0 * d, args=args, options={"budget": max_steps},
+                             max_steps=MAX_STEPS, throw=False)
     r = fn(sol.value, args)
     return sol.value / d, sol, jnp.sum(r * r)
 
 
 @lru_cache(maxsize=None)
-def _stage_fn(free: tuple[str, ...], three_tones: bool, max_steps: int):
+def _stage_fn(free: tuple[str, ...], three_tones: bool):
     pushes_sum = make_pushes_sum(free)
     solver = lm_solver()
 
     @jax.jit
-    def run(raw0, fixed: Fixed, data: KeyData, anneal: Anneal, coupling: Coupling):
+    def run(raw0, fixed: Fixed, data: KeyData, anneal: Anneal, coupling: Coupling, max_steps):
         raw, sol, cost = solve_scaled(solver, raw0, fixed, data, anneal, coupling, free, three_tones, max_steps, pushes_sum)
         return raw, sol.result == optx.RESULTS.successful, sol.stats["num_steps"], cost
 
@@ -180,7 +221,9 @@ def run_stage(
 ) -> StageResult:
     """One LM solve of one stage from ``raw (K, E, P)``; returns the new raw array and solver stats."""
     three = tau_h is not None
-    run, _, _ = _stage_fn(free, three, stage.max_steps)
+    if not 1 <= stage.max_steps <= MAX_STEPS:
+        raise ValueError(f"a stage's max_steps must be in 1..{MAX_STEPS}, not {stage.max_steps}")
+    run, _, _ = _stage_fn(free, three)
     dt = jnp.result_type(float)
     anneal = Anneal(
         margin=jnp.asarray(stage.margin, dt),
@@ -191,7 +234,7 @@ def run_stage(
         couple=jnp.asarray(stage.couple * stage.margin ** 2, dt),
     )
     t0 = time.perf_counter()
-    value, ok, steps, cost = run(jnp.asarray(raw, dt), fixed, data, anneal, coupling)
+    value, ok, steps, cost = run(jnp.asarray(raw, dt), fixed, data, anneal, coupling, jnp.asarray(stage.max_steps, jnp.int32))
     value = np.asarray(value)
     secs = time.perf_counter() - t0
     if not np.all(np.isfinite(value)):
@@ -202,11 +245,11 @@ def run_stage(
 
 def hard_field(raw: np.ndarray, fixed: Fixed, data: KeyData, free: tuple[str, ...], three: bool) -> np.ndarray:
     """The hard model's field at every key's pixels ``(K, N)`` (mask softness 0)."""
-    _, hf, _ = _stage_fn(free, three, 1)
+    _, hf, _ = _stage_fn(free, three)
     return np.asarray(hf(jnp.asarray(raw, jnp.result_type(float)), fixed, data))
 
 
 def block_hard_field(raw: np.ndarray, fixed: Fixed, data: KeyData, free: tuple[str, ...], three: bool) -> np.ndarray:
     """The hard model's field of one key's block at each of its row groups' pixels ``(G, N)``."""
-    _, _, bf = _stage_fn(free, three, 1)
+    _, _, bf = _stage_fn(free, three)
     return np.asarray(bf(jnp.asarray(raw, jnp.result_type(float)), fixed, data))

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import pytest
 
 from shadingrig.fit import FitSettings
 from shadingrig.fit._fit import WORKING_SET_MIN, _bucket, _RigSolver
 from shadingrig.fit._residual import Anneal, make_pushes_sum, residual
-from shadingrig.fit._solve import Stage, run_stage
+from shadingrig.fit._solve import MAX_STEPS, Stage, StepBudget, _stage_fn, lm_solver, run_stage
 from shadingrig.fit._synthetic import model_case
 
 
@@ -66,3 +68,48 @@ def test_a_full_size_stage_never_returns_more_wrong_pixels_than_its_start_judged
     full = run_stage(raw, fixed, data, coupling, st, rs.free, rs.tau_s, rs.tau_h)
     n = rs.n_full[0]
     assert abs(rs._score_raw(full.raw, fixed) - rs._score_raw(res.raw, fixed)) * n <= max(10, 0.2 * before * n)
+
+
+def _rosenbrock(y, args):
+    return jnp.stack([10.0 * (y[1] - y[0] ** 2), 1.0 - y[0]])
+
+
+@pytest.mark.parametrize("steps", [1, 4, 9])
+def test_a_step_budget_stops_where_static_max_steps_would(steps):
+    """The traced budget takes the same iterates as Optimistix's static ``max_steps`` and reports alike."""
+    lm = lm_solver()
+    y0 = jnp.asarray([-1.2, 1.0])
+    ref = optx.least_squares(_rosenbrock, lm, y0, max_steps=steps, throw=False)
+
+    @jax.jit
+    def run(budget):
+        sol = optx.least_squares(_rosenbrock, StepBudget(lm), y0, options={"budget": budget}, max_steps=MAX_STEPS, throw=False)
+        return sol.value, sol.stats["num_steps"], sol.result == optx.RESULTS.nonlinear_max_steps_reached, \
+            sol.result == optx.RESULTS.successful
+
+    value, n, stopped, _ = run(jnp.asarray(steps))
+    assert int(n) == int(ref.stats["num_steps"]) == steps
+    assert np.array_equal(np.asarray(value), np.asarray(ref.value))
+    assert bool(stopped) and ref.result == optx.RESULTS.nonlinear_max_steps_reached
+    # a budget past convergence stops where the solver converges, successfully
+    _, n, _, ok = run(jnp.asarray(MAX_STEPS))
+    free = optx.least_squares(_rosenbrock, lm, y0, max_steps=MAX_STEPS, throw=False)
+    assert bool(ok) and free.result == optx.RESULTS.successful and int(n) == int(free.stats["num_steps"]) < MAX_STEPS
+
+
+def test_stages_of_different_lengths_share_one_compiled_solve():
+    case = model_case(1, size=48, edits=1, keys=1)
+    rs = _RigSolver(case.mesh, case.keys, case.toon, "Y", FitSettings(), [[]], {}, None)
+    rows, anchors = rs.seeds([[]], [], 1)
+    fixed, raw, _ = rs._fixed(rows, anchors)
+    coupling, data = rs._coupling(raw, 0), rs._block_data(raw, fixed, 0, rs.n_levels - 1)
+    run = _stage_fn(rs.free, rs.tau_h is not None)[0]
+    before = run._cache_size()
+    for n in (3, 7):
+        st = Stage(level=2, margin=0.15, mask_softness=0.3, reg=1e-7, max_steps=n)
+        res = run_stage(raw, fixed, data, coupling, st, rs.free, rs.tau_s, rs.tau_h)
+        assert res.steps == n and not res.converged
+    assert run._cache_size() - before <= 1
+    with pytest.raises(ValueError, match="max_steps"):
+        run_stage(raw, fixed, data, coupling, Stage(level=2, margin=0.1, mask_softness=0.1, max_steps=MAX_STEPS + 1),
+                  rs.free, rs.tau_s, rs.tau_h)
