@@ -73,6 +73,12 @@ def _schema_message(err: jsonschema.ValidationError) -> str:
             rng = "[0, 1]"
         if rng is not None:
             return f"{path} must be in {rng}, got {err.instance!r}"
+    if name == "name" and err.validator == "pattern":
+        bad = next(c for c in err.instance if ord(c) < 32 or ord(c) == 127)
+        return (f"{path} {err.instance!r} holds a control character (U+{ord(bad):04X}): a name is one line of "
+                "printable text; take out newlines, tabs and the like")
+    if name == "name" and err.validator == "maxLength":
+        return f"{path} is {len(err.instance)} characters long: names are at most 256"
     if err.validator == "required":
         return f"{path}: {err.message}"
     if err.validator == "additionalProperties":

@@ -28,25 +28,33 @@ EXPORTERS: dict[str, tuple[str, str]] = {
 """Exporter name → (module, function), imported on first use (USD needs ``usd-core``)."""
 
 
+IDENTIFIER_MAX = 64
+"""The longest identifier an exporter writes (node, prim, shader and file names): longer names keep their
+first characters and end in ``_`` and 8 hex digits of the name's SHA-1, so they stay distinct."""
+
+
+def safe_identifier(name: str, prefix: str = "_") -> str:
+    """``name`` made a valid node/prim/shader identifier: ASCII letters, digits and ``_`` (anything else
+    becomes ``_``), not starting with a digit (``prefix`` put before), at most ``IDENTIFIER_MAX`` characters.
+
+    This is the only form in which a user's text reaches an exporter's code or file names: names as
+    the user wrote them travel as data (JSON, ``repr``, USD's API), never spliced into code.
+    """
+    import hashlib
+    import re
+
+    safe = re.sub(r"[^A-Za-z0-9_]", "_", name, flags=re.ASCII)
+    if not safe or safe[0].isdigit():
+        safe = prefix + safe
+    if len(safe) > IDENTIFIER_MAX:
+        safe = safe[: IDENTIFIER_MAX - 9] + "_" + hashlib.sha1(name.encode("utf-8", "surrogatepass")).hexdigest()[:8]
+    return safe
+
+
 def rig_name(rig: Rig, fallback: str = "rig") -> str:
-    """The rig's name for file and prim names: ``rig.name``, else the fallback, made identifier-safe."""
-    import re
-
-    name = rig.name or fallback
-    safe = re.sub(r"[^A-Za-z0-9_]", "_", name)
-    if not safe or safe[0].isdigit():
-        safe = "rig_" + safe
-    return safe
-
-
-def safe_identifier(name: str) -> str:
-    """``name`` made a valid node/prim identifier (letters, digits, ``_``; not starting with a digit)."""
-    import re
-
-    safe = re.sub(r"[^A-Za-z0-9_]", "_", name)
-    if not safe or safe[0].isdigit():
-        safe = "_" + safe
-    return safe
+    """The rig's name for file and prim names: ``rig.name``, else the fallback, made identifier-safe
+    (``safe_identifier``, ``rig_`` before a leading digit)."""
+    return safe_identifier(rig.name or fallback, prefix="rig_")
 
 
 def unique_identifiers(names: list[str]) -> list[str]:
@@ -83,6 +91,9 @@ def export_rig(rig: Rig, to: str, out_dir: str | os.PathLike[str], **options: An
     """
     if to not in EXPORTERS:
         raise ShadingRigError(f"unknown export target {to!r}: choose one of {', '.join(EXPORTERS)}")
+    from .._schema import validate_rig
+
+    validate_rig(rig, source=f"export {to}")  # an exporter is given only a rig that a rig file could hold
     module, func = EXPORTERS[to]
     fn = getattr(import_module(module, __name__), func)
     out = Path(out_dir)

@@ -606,8 +606,8 @@ def script_text(rig: Rig, osl_path: Path | None, *, mesh_node: str | None = None
     """The Maya script for ``rig`` (see the module doc)."""
     name = rig_name(rig)
     subs = {
-        "@TITLE@": f"{name}_maya.py: Shading Rig {rig.name or name!r} for Maya (maya.cmds), "
-        f"{len(rig.edits)} edit(s), drive {rig.drive}.",
+        # only identifiers and numbers go into the script's text; the rig's own names are data in RIG
+        "@TITLE@": f"{name}_maya.py: Shading Rig {name} for Maya (maya.cmds), {len(rig.edits)} edit(s), drive {rig.drive}.",
         "@FILE@": f"{name}_maya.py",
         "@RIG@": pprint.pformat(rig_data(rig, osl_path), indent=1, width=110, sort_dicts=False),
         "@MESH_NODE@": repr(mesh_node),
