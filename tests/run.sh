@@ -4,7 +4,9 @@
 #   - .venv: the project and its pinned test dependencies;
 #   - .venv-bpy: Blender's bpy 4.5 LTS wheel in a venv of its own (bpy needs numpy < 2, jax needs numpy >= 2).
 # Locally it runs the default suite (slow tests left out); with CI=true, or with --all, every test.
-# Extra arguments go to pytest.
+# Tests run on SHADINGRIG_TEST_WORKERS pytest-xdist workers (default 2; 0 runs them in this process),
+# sharing one JAX compilation cache, .cache/jax-tests (SHADINGRIG_JAX_CACHE overrides it), with the
+# CLI and batch processes they start. Extra arguments go to pytest.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
@@ -27,6 +29,8 @@ if ! { [ -x .venv-bpy/bin/python ] && .venv-bpy/bin/python -c "import bpy" >/dev
 fi
 export SHADINGRIG_BPY_PYTHON="$root/.venv-bpy/bin/python"
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-2}
+export SHADINGRIG_JAX_CACHE=${SHADINGRIG_JAX_CACHE:-$root/.cache/jax-tests}
+workers=${SHADINGRIG_TEST_WORKERS:-2}
 
 marker=(-m "not slow")
 args=()
@@ -34,4 +38,6 @@ for a in "$@"; do
   if [ "$a" = "--all" ]; then marker=(); else args+=("$a"); fi
 done
 if [ "${CI:-}" = "true" ] || [ "${CI:-}" = "1" ]; then marker=(); fi
-exec .venv/bin/python -m pytest "${marker[@]}" "${args[@]}"
+parallel=()
+if [ "$workers" != 0 ]; then parallel=(-n "$workers" --dist loadgroup); fi
+exec .venv/bin/python -m pytest "${marker[@]}" "${parallel[@]}" --durations=25 "${args[@]}"

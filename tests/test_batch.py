@@ -27,23 +27,12 @@ from shadingrig.fit._paintover import write_paintover
 from shadingrig.fit._worker import XLA_THREAD_FLAGS, dask_worker_argv, threads_limited, worker_env
 from shadingrig.rigs import Rig, ShadingRigError
 
+pytestmark = pytest.mark.xdist_group("batch")  # module fixtures: one worker runs this file
+
 MESH = Path(__file__).resolve().parent.parent / "examples" / "meshes" / "suzanne.obj"
 LIGHTS = {"j0": [0.5, 0.5, 0.7], "j1": [-0.5, 0.4, 0.7], "j2": [0.2, 0.8, 0.5], "j3": [0.7, -0.2, 0.6]}
 SIZE = 48
 runner = CliRunner()
-
-
-@pytest.fixture(scope="session", autouse=True)
-def jax_cache(tmp_path_factory):
-    """One persistent compilation cache for the session, inherited by every worker process."""
-    folder = tmp_path_factory.mktemp("jax-cache")
-    old = os.environ.get("SHADINGRIG_JAX_CACHE")
-    os.environ["SHADINGRIG_JAX_CACHE"] = str(folder)
-    yield folder
-    if old is None:
-        os.environ.pop("SHADINGRIG_JAX_CACHE", None)
-    else:
-        os.environ["SHADINGRIG_JAX_CACHE"] = old
 
 
 def _paint(png: Path, i: int) -> None:

@@ -28,6 +28,8 @@ from shadingrig.rigs import Rig
 from shadingrig.rigs.export import export_rig
 from shadingrig.rigs.export._blender import ADDON_NAME, addon_source
 
+pytestmark = pytest.mark.xdist_group("export_blender")  # module fixtures: one worker runs this file
+
 REPO = Path(__file__).resolve().parent.parent
 MESHES = REPO / "examples" / "meshes"
 SIZE = 128

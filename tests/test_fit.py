@@ -376,7 +376,8 @@ def check_multi_key_rig(rig: Rig, lights: np.ndarray, mesh) -> None:
 # ------------------------------------------------------------------ quality
 QUICK_SEEDS = range(3)
 QUICK_SIZE = 64
-SWEEP_MODEL, SWEEP_DRAWN, SWEEP_SIZE = range(12), range(8), 128
+SWEEP_MODEL, SWEEP_DRAWN, SWEEP_SIZE = range(6), range(4), 128
+"""The slow sweep: a regression floor on ten fits at 128² (CI's time); benchmarks/quality.py measures the full set."""
 
 
 def fit_case(case):
@@ -398,6 +399,7 @@ def floors_report(results) -> str:
     return "; ".join(f"{c.name}: min IoU {min(ious):.4f}" for c, _, ious in results)
 
 
+@pytest.mark.xdist_group("quick_model")  # one worker fits the quick cases once
 def test_quick_model_cases_clear_the_floors(quick_model):
     worst = [min(ious) for _, _, ious in quick_model.values()]
     msg = floors_report(quick_model.values())
@@ -413,6 +415,7 @@ def test_quick_drawn_cases_clear_the_floor():
     assert min(min(ious) for _, _, ious in results) >= 0.88, floors_report(results)
 
 
+@pytest.mark.xdist_group("quick_model")  # one worker fits the quick cases once
 def test_multi_key_fits_follow_the_model(quick_model):
     multi = [(c, out) for c, out, _ in quick_model.values() if len(c.keys) >= 2]
     assert multi, "the quick set has no multi-key case"

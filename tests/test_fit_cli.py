@@ -28,6 +28,8 @@ from shadingrig.fit._fit import FitOutcome, KeyRecord
 from shadingrig.render import Camera, gbuffer, load_mesh, render_tones
 from shadingrig.rigs import Rig
 
+pytestmark = pytest.mark.xdist_group("fit_cli")  # module fixtures: one worker runs this file
+
 
 def _load_fit_tests():
     """The bad-input cases and helpers of test_fit.py, so the library and the CLI are tested on the same inputs."""

@@ -21,6 +21,8 @@ from shadingrig.fit._synthetic import model_case
 from shadingrig.render import load_mesh
 from shadingrig.render._model import as_params
 
+pytestmark = pytest.mark.xdist_group("rigsolve")  # module fixtures: one worker runs this file
+
 
 @pytest.fixture(scope="module")
 def mesh():

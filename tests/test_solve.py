@@ -14,6 +14,8 @@ from shadingrig.fit._residual import Anneal, make_pushes_sum, residual
 from shadingrig.fit._solve import MAX_STEPS, Stage, StepBudget, _stage_fn, lm_solver, run_stage
 from shadingrig.fit._synthetic import model_case
 
+pytestmark = pytest.mark.xdist_group("solve")  # module fixtures: one worker runs this file
+
 
 @pytest.fixture(scope="module")
 def solver_and_start():
