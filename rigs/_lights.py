@@ -79,12 +79,14 @@ def normalize_light(value: Any, up: Up = "Y", where: str = "light") -> np.ndarra
         raise ShadingRigError(f"{where} must be three numbers [x, y, z], got {value!r}")
     if not np.all(np.isfinite(v)):
         raise ShadingRigError(f"{where} must be finite, got {value!r}")
-    n = float(np.linalg.norm(v))
-    if n < 1e-12:
+    big = float(np.max(np.abs(v)))
+    if big < 1e-12:
         raise ShadingRigError(f"{where} has zero length: give the direction towards the light, e.g. [0.5, 0.5, 0.7]")
+    n = float(np.linalg.norm(v)) if big < 1e150 else math.inf
     if abs(n - 1.0) < 1e-12:
         return v  # already unit: kept bit for bit, so rig files round-trip exactly
-    return v / n
+    u = v / big  # scaled first: |v| of [1e300, ...] overflows, |v / max|v_i|| is in [1, √3]
+    return u / float(np.linalg.norm(u))
 
 
 def parse_light_arg(text: str, up: Up = "Y", where: str = "--light") -> np.ndarray:

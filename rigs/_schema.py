@@ -31,11 +31,15 @@ RANGES: dict[str, str] = {
     "bulge": "[-1, 1]",
     "anisotropy": "[0, 0.98]",
     "sharpness": "[0, 1]",
-    "radius": "(0, inf)",
+    "radius": "(0, 1e6]",
+    "rotation": "[-1e6, 1e6] (degrees)",
+    "frame": "[-1e7, 1e7]",
+    "position": "[-1e6, 1e6] (mesh units)",
+    "pivot": "[-1e6, 1e6] (mesh units)",
     "normal_smoothing": "[0, 1]",
     "shade_intensity": "[0, 1]",
     "highlight_intensity": "[0, 1]",
-    "sharpness_kappa": "(0, inf)",
+    "sharpness_kappa": "(0, 1e4]",
 }
 
 LOCATOR_EPS = 1e-4

@@ -149,10 +149,10 @@ def test_several_problems_reported_at_once():
         "edits[0].keys[0].anisotropy must be in [0, 0.98], got 0.99",
         "edits[1].keys[0].bend must be in [-1, 1], got 2",
         "edits[1].keys[0].normal_smoothing must be in [0, 1], got -0.1",
-        "edits[1].keys[0].radius must be in (0, inf), got 0",
+        "edits[1].keys[0].radius must be in (0, 1e6], got 0",
         "toon.shade_intensity must be in [0, 1], got 2",
         "toon.base_color[0] must be in [0, 1], got 1.2",
-        "interpolation.sharpness must be in (0, inf), got 0",
+        "interpolation.sharpness must be in (0, 1e4], got 0",
     ]
     assert sorted(problems) == sorted(expected)
     with pytest.raises(RigError, match=r"^r\.json: 9 problems: "):

@@ -1,0 +1,103 @@
+"""Numbers no float32 evaluation can carry are refused by name; huge but meaningful ones work (issue 10).
+
+Rule: every number is finite after every conversion (normalising, float32);
+coordinates and scalars are bounded (the rig schema's ranges); a rig that
+loads can be saved, rendered and exported. Through the real command line.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shadingrig.examples import example_path
+from shadingrig.rigs import Rig
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(f"_shadingrig_{name}", Path(__file__).with_name(f"{name}.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+cli = _load("test_cli")
+RIG, CAMERA = example_path("spot_rig.json"), example_path("spot_camera.json")
+
+
+def rig_file(folder: Path, change) -> Path:
+    data = json.loads(RIG.read_text())
+    data["mesh"]["path"] = str(RIG.parent / data["mesh"]["path"])
+    change(data)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "rig.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def render_field(rig: Path, folder: Path, *extra: str) -> np.ndarray:
+    out, fld = folder / "look.png", folder / "look.npy"
+    r = cli.run("render", rig, "-o", out, "--camera", CAMERA, "--size", "48x48", "--light", cli.LIGHT, "--field", fld, *extra)
+    assert r.exit_code == 0, (r.output, r.exception)
+    return np.load(fld)
+
+
+def test_a_huge_light_vector_is_a_direction_and_the_rig_plays(tmp_path):
+    """``[-0.7, 1e300, -0.3]`` overflowed while normalising (a NaN light, the edit silently dropped)."""
+
+    def huge(d):
+        d["edits"][0]["keys"][0]["light"] = [-0.7e300, 0.4e300, -0.3e300]
+        d["edits"][1]["keys"][0]["light"] = [-0.7, 1e300, -0.3]
+
+    path = rig_file(tmp_path, huge)
+    rig = Rig.load(path)
+    lights = np.asarray([k.light for e in rig.edits for k in e.keys])
+    assert np.all(np.isfinite(lights)) and np.allclose(np.linalg.norm(lights, axis=1), 1.0)
+    np.testing.assert_allclose(rig.edits[0].keys[0].light, np.asarray([-0.7, 0.4, -0.3]) / np.linalg.norm([-0.7, 0.4, -0.3]))
+    np.testing.assert_allclose(rig.edits[1].keys[0].light, [0.0, 1.0, 0.0], atol=1e-300)
+
+    # the same rig with the directions written plainly renders the same field
+    plain = rig_file(tmp_path / "plain", lambda d: (d["edits"][0]["keys"][0].update(light=[-0.7, 0.4, -0.3]),
+                                                   d["edits"][1]["keys"][0].update(light=[0.0, 1.0, 0.0])))
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    s, ref = render_field(path, tmp_path / "a"), render_field(plain, tmp_path / "b")
+    on = ~np.isnan(ref)
+    assert on.any() and np.array_equal(np.isnan(s), ~on)
+    np.testing.assert_allclose(s[on], ref[on], atol=1e-5)
+
+    # saved again it loads to the same rig; every exporter takes it
+    again = tmp_path / "again.json"
+    rig.save(again)
+    assert Rig.load(again) == rig
+    for to in ("osl", "usd", "maya", "blender"):
+        r = cli.run("export", path, "--to", to, "-o", tmp_path / f"ex_{to}")
+        assert r.exit_code == 0, (to, r.output, r.exception)
+        assert "nan" not in "".join(p.read_text(errors="ignore").lower() for p in (tmp_path / f"ex_{to}").iterdir()
+                                    if p.suffix in (".osl", ".usda", ".py", ".json") and p.name != "shadingrig_blender.py"), to
+
+
+OUT_OF_RANGE = {
+    "position": (lambda d: d["edits"][0]["keys"][0].update(position=[1e300] * 3),
+                 "edits[0].keys[0].position[0] must be in [-1e6, 1e6] (mesh units)"),
+    "pivot": (lambda d: d.update(pivot=[0.0, -2e6, 0.0]), "pivot[1] must be in [-1e6, 1e6] (mesh units)"),
+    "edit_pivot": (lambda d: d["edits"][1].update(pivot=[3e38, 0.0, 0.0]), "edits[1].pivot[0] must be in [-1e6, 1e6]"),
+    "rotation": (lambda d: d["edits"][0]["keys"][0].update(rotation=1e300), "edits[0].keys[0].rotation must be in [-1e6, 1e6]"),
+    "radius": (lambda d: d["edits"][0]["keys"][0].update(radius=1e40), "edits[0].keys[0].radius must be in (0, 1e6]"),
+    "kappa": (lambda d: d["interpolation"].update(sharpness=1e300), "interpolation.sharpness must be in (0, 1e4]"),
+    "frame": (lambda d: (d.update(drive="frame"), [k.update(frame=float(i)) for e in d["edits"] for i, k in enumerate(e["keys"])],
+                         d["edits"][0]["keys"][0].update(frame=1e300)), "edits[0].keys[0].frame must be in [-1e7, 1e7]"),
+}
+
+
+@pytest.mark.parametrize("case", OUT_OF_RANGE)
+def test_numbers_past_what_float32_carries_are_refused_by_name(tmp_path, case):
+    change, fragment = OUT_OF_RANGE[case]
+    path = rig_file(tmp_path, change)
+    r = cli.run("render", path, "-o", tmp_path / "look.png", "--camera", CAMERA, "--size", "32x32", "--light", cli.LIGHT)
+    cli.assert_user_error(r, str(path), fragment)
+    assert not (tmp_path / "look.png").exists()
