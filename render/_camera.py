@@ -32,6 +32,7 @@ import numpy as np
 from jaxtyping import Float
 
 from ..rigs._errors import ShadingRigError
+from ..rigs._limits import COORD_MAX, IMAGE_PIXELS_MAX, IMAGE_SIDE_MAX
 from ._mesh import Mesh
 
 Real = Union[float, int]
@@ -51,12 +52,17 @@ def _vec3(value: Any, where: str) -> tuple[float, float, float]:
         raise ShadingRigError(f"{where} must be three numbers [x, y, z], got {value!r}") from None
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise ShadingRigError(f"{where} must be three finite numbers [x, y, z], got {value!r}")
+    if np.any(np.abs(v) > COORD_MAX):
+        raise ShadingRigError(f"{where} must be within ±{COORD_MAX:g} (mesh units) in every coordinate, got {value!r}")
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def _size(value: Any, where: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer, float)) or value != int(value) or value < 1:
+    if (isinstance(value, bool) or not isinstance(value, (int, np.integer, float))
+            or (isinstance(value, float) and not math.isfinite(value)) or value != int(value) or value < 1):
         raise ShadingRigError(f"{where} must be a positive whole number of pixels, got {value!r}")
+    if value > IMAGE_SIDE_MAX:
+        raise ShadingRigError(f"{where} is {value!r} pixels: at most {IMAGE_SIDE_MAX} (render larger images in tiles or in the DCC)")
     return int(value)
 
 
@@ -105,6 +111,8 @@ class Camera:
         set_(self, "up", _vec3(self.up, f"{where}.up"))
         set_(self, "width", _size(self.width, f"{where}.width"))
         set_(self, "height", _size(self.height, f"{where}.height"))
+        if self.width * self.height > IMAGE_PIXELS_MAX:
+            raise ShadingRigError(f"{where}: {self.width} × {self.height} pixels is more than {IMAGE_PIXELS_MAX} in one image")
         if self.projection not in PROJECTIONS:
             raise ShadingRigError(
                 f'{where}.projection must be "perspective" or "orthographic", got {self.projection!r}'
@@ -119,7 +127,7 @@ class Camera:
                 raise ShadingRigError(
                     f"{where}.ortho_height (view height in mesh units) is needed for an orthographic camera"
                 )
-            set_(self, "ortho_height", _positive(self.ortho_height, f"{where}.ortho_height"))
+            set_(self, "ortho_height", _positive(self.ortho_height, f"{where}.ortho_height", 2 * COORD_MAX))
             set_(self, "fov", None)  # an orthographic camera has no field of view
         forward = np.subtract(self.target, self.position)
         if np.linalg.norm(forward) == 0:

@@ -64,7 +64,7 @@ def normalize_light(value: Any, up: Up = "Y", where: str = "light") -> np.ndarra
             )
         try:
             az, el = float(value["azimuth"]), float(value["elevation"])
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ShadingRigError(f"{where}: azimuth and elevation must be numbers in degrees, got {dict(value)!r}") from None
         if not (math.isfinite(az) and math.isfinite(el)):
             raise ShadingRigError(f"{where}: azimuth and elevation must be finite, got {dict(value)!r}")
@@ -73,7 +73,7 @@ def normalize_light(value: Any, up: Up = "Y", where: str = "light") -> np.ndarra
         raise ShadingRigError(f"{where} must be [x, y, z] or {{\"azimuth\": deg, \"elevation\": deg}}, got {value!r}")
     try:
         v = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ShadingRigError(f"{where} must be three numbers, got {value!r}") from None
     if v.shape != (3,):
         raise ShadingRigError(f"{where} must be three numbers [x, y, z], got {value!r}")

@@ -22,6 +22,7 @@ import numpy as np
 from ._blend import blend_plan
 from ._errors import RigError, ShadingRigError
 from ._lights import normalize_light
+from ._limits import EDITS_MAX, KEYS_MAX, NAME_MAX
 from ._rig import FORMAT, KEY_DEFAULTS, SUPPORTED_VERSIONS, Edit, Key, Rig, Toon, _unit3, _vec3
 
 RANGES: dict[str, str] = {
@@ -82,7 +83,7 @@ def _schema_message(err: jsonschema.ValidationError) -> str:
         return (f"{path} {err.instance!r} holds a control character (U+{ord(bad):04X}): a name is one line of "
                 "printable text; take out newlines, tabs and the like")
     if name == "name" and err.validator == "maxLength":
-        return f"{path} is {len(err.instance)} characters long: names are at most 256"
+        return f"{path} is {len(err.instance)} characters long: names are at most {NAME_MAX}"
     if err.validator == "required":
         return f"{path}: {err.message}"
     if err.validator == "additionalProperties":
@@ -108,6 +109,20 @@ def check_header(data: Any, source: str) -> None:
                 + "; upgrade shadingrig to read it"
             ],
         )
+    check_counts(data, source)
+
+
+def check_counts(data: Mapping[str, Any], source: str) -> None:
+    """Refuse a rig with more edits or keys than ``rigs._limits`` allows, before the schema walks it."""
+    edits = data.get("edits")
+    if not isinstance(edits, list):
+        return  # the schema says what is wrong
+    if len(edits) > EDITS_MAX:
+        raise RigError(source, [f"edits: {len(edits)} edits, more than the {EDITS_MAX} a rig may hold: split the rig"])
+    for i, e in enumerate(edits):
+        keys = e.get("keys") if isinstance(e, Mapping) else None
+        if isinstance(keys, list) and len(keys) > KEYS_MAX:
+            raise RigError(source, [f"edits[{i}].keys: {len(keys)} keys, more than the {KEYS_MAX} an edit may hold"])
 
 
 def _pkg_version() -> str:
@@ -144,6 +159,8 @@ def _finite_problems(data: Any, parts: list[Any]) -> list[str]:
             out += _finite_problems(v, parts + [i])
     elif isinstance(data, float) and not math.isfinite(data):
         out.append(f"{json_path(parts)} must be finite, got {data}")
+    elif isinstance(data, int) and not isinstance(data, bool) and abs(data) > 1e300:
+        out.append(f"{json_path(parts)} is an integer of {len(str(abs(data)))} digits: numbers must be finite doubles")
     return out
 
 

@@ -29,10 +29,16 @@ cli = _load("test_cli")
 RIG, CAMERA = example_path("spot_rig.json"), example_path("spot_camera.json")
 
 
-def rig_file(folder: Path, change) -> Path:
+def _with(change) -> dict:
+    """The example rig (its mesh path made absolute) changed by ``change``."""
     data = json.loads(RIG.read_text())
     data["mesh"]["path"] = str(RIG.parent / data["mesh"]["path"])
     change(data)
+    return data
+
+
+def rig_file(folder: Path, change) -> Path:
+    data = _with(change)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "rig.json"
     path.write_text(json.dumps(data))
@@ -101,3 +107,63 @@ def test_numbers_past_what_float32_carries_are_refused_by_name(tmp_path, case):
     r = cli.run("render", path, "-o", tmp_path / "look.png", "--camera", CAMERA, "--size", "32x32", "--light", cli.LIGHT)
     cli.assert_user_error(r, str(path), fragment)
     assert not (tmp_path / "look.png").exists()
+
+
+# ------------------------------------------------------------------ sizes and odd JSON
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "rig.json"
+    p.write_text(text)
+    return p
+
+
+ODD_FILES = {
+    "deep": (lambda: "[" * 100_000 + "]" * 100_000, "nested too deep or a number too long"),
+    "long_int": (lambda: '{"format": "shadingrig.rig", "version": 2, "edits": [], "pivot": [' + "9" * 5001 + ", 0, 0]}",
+                 "nested too deep or a number too long"),
+    "huge_int": (lambda: json.dumps({**json.loads(RIG.read_text()), "pivot": [10**400, 0, 0]}), "pivot[0] is an integer of 401 digits"),
+    "huge_int_light": (lambda: json.dumps(_with(lambda d: d["edits"][0]["keys"][0].update(light=[10**400, 0.4, -0.3]))),
+                       "edits[0].keys[0].light[0] is an integer of 401 digits"),
+    "too_many_edits": (lambda: json.dumps({"format": "shadingrig.rig", "version": 2, "pivot": [0, 0, 0],
+                                           "edits": [{"name": f"e{i}", "keys": []} for i in range(1025)]}),
+                       "1025 edits, more than the 1024 a rig may hold"),
+    "too_many_keys": (lambda: json.dumps({"format": "shadingrig.rig", "version": 2, "pivot": [0, 0, 0],
+                                          "edits": [{"name": "e", "keys": [{}] * 257}]}),
+                      "edits[0].keys: 257 keys, more than the 256"),
+}
+
+
+@pytest.mark.parametrize("case", ODD_FILES)
+def test_odd_rig_files_are_one_line_refusals(tmp_path, case):
+    make, fragment = ODD_FILES[case]
+    path = _write(tmp_path, make())
+    r = cli.run("render", path, "-o", tmp_path / "look.png", "--camera", CAMERA, "--size", "32x32", "--light", cli.LIGHT)
+    cli.assert_user_error(r, str(path), fragment)
+
+
+def test_a_rig_file_past_64_mib_is_refused_before_it_is_read(tmp_path):
+    path = tmp_path / "big.json"
+    with open(path, "wb") as fh:
+        fh.truncate(64 * 2**20 + 1)
+    r = cli.run("render", path, "-o", tmp_path / "look.png", "--camera", CAMERA, "--size", "32x32", "--light", cli.LIGHT)
+    cli.assert_user_error(r, str(path), "64 MiB")
+    r = cli.run("render", tmp_path, "-o", tmp_path / "look.png", "--camera", CAMERA, "--size", "32x32", "--light", cli.LIGHT)
+    cli.assert_user_error(r, "is a folder, not a rig file")
+
+
+@pytest.mark.parametrize("size, fragment", [("100000x64", "width is 100000 pixels: at most 8192"),
+                                            ("8192x8192", None), ("8193x10", "at most 8192")])
+def test_camera_sizes_are_bounded(size, fragment):
+    from shadingrig.render import Camera
+    from shadingrig.rigs._errors import ShadingRigError
+
+    w, h = (int(x) for x in size.split("x"))
+    d = {"position": [0, 0, 5], "target": [0, 0, 0], "fov": 30, "width": w, "height": h}
+    if fragment is None:
+        assert Camera.from_dict(d).width == w
+    else:
+        with pytest.raises(ShadingRigError, match=fragment):
+            Camera.from_dict(d)
+    for bad, frag in (({"position": [1e308] * 3}, r"camera.position must be within ±1e\+06"),
+                      ({"width": float("inf")}, "positive whole number"), ({"width": float("nan")}, "positive whole number")):
+        with pytest.raises(ShadingRigError, match=frag):
+            Camera.from_dict({**d, "width": 64, "height": 64, **bad})
