@@ -28,7 +28,7 @@ import json
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from functools import lru_cache
 from importlib.resources import files
 from pathlib import Path
@@ -81,7 +81,13 @@ class FitOptions:
     - ``seed``: random seed of the fit (initialisation, restarts).
     - ``loo``: whether jobs with 3 keys or more are refitted without each key and
       scored there (leave-one-key-out, K extra fits; default true).
-    - ``extra``: every other key of the block, as written, for the solver.
+    - ``reseed_rounds``, ``min_region_fraction``, ``prune_fraction``: the
+      solver's own settings (``fit.FitSettings``: rounds of seeding new edits
+      where the rig is still wrong, the smallest region seeded and the
+      smallest change an edit must make to be kept, as fractions of the
+      key's pixels); ``None`` keeps the solver's default.
+
+    A key of the block not named here is refused ("did you mean ...").
 
     Constructing one checks every value and raises ``ShadingRigError``.
     """
@@ -92,29 +98,45 @@ class FitOptions:
     backend: Backend = "mitsuba"
     seed: int = 0
     loo: bool = True
-    extra: dict[str, Any] = field(default_factory=dict)
+    reseed_rounds: int | None = None
+    min_region_fraction: float | None = None
+    prune_fraction: float | None = None
 
     def __post_init__(self) -> None:
         problems = _fit_problems(self.max_edits, self.free, self.min_iou, self.backend, self.seed, "fit")
         if not isinstance(self.loo, bool):
             problems.append(f"fit.loo must be true or false, got {self.loo!r}")
+        r = self.reseed_rounds
+        if r is not None and (isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0):
+            problems.append(f"fit.reseed_rounds must be a whole number ≥ 0, got {r!r}")
+        for name in ("min_region_fraction", "prune_fraction"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
+                                  or not 0 <= v < 1):
+                problems.append(f"fit.{name} must be a number in [0, 1), got {v!r}")
         if problems:
             raise ShadingRigError("; ".join(problems))
         object.__setattr__(self, "free", tuple(self.free))
         object.__setattr__(self, "max_edits", int(self.max_edits))
         object.__setattr__(self, "seed", int(self.seed))
         object.__setattr__(self, "min_iou", float(self.min_iou))
-        object.__setattr__(self, "extra", dict(self.extra))
+        if r is not None:
+            object.__setattr__(self, "reseed_rounds", int(r))
+        for name in ("min_region_fraction", "prune_fraction"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, float(getattr(self, name)))
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> "FitOptions":
-        """Read a ``"fit"`` block; unknown keys go to ``extra``."""
+        """Read a ``"fit"`` block; a key that is not a field is a ``ShadingRigError`` with a hint."""
         d = dict(d or {})
-        known = {f.name for f in fields(cls)} - {"extra"}
-        kw = {k: d.pop(k) for k in list(d) if k in known}
-        if "free" in kw:
-            kw["free"] = tuple(kw["free"])
-        return cls(**kw, extra=d)
+        known = [f.name for f in fields(cls)]
+        unknown = [k for k in d if k not in known]
+        if unknown:
+            raise ShadingRigError("; ".join(_unknown_fit_key(k, known) for k in unknown))
+        if "free" in d:
+            d["free"] = tuple(d["free"])
+        return cls(**d)
 
     def to_dict(self) -> dict[str, Any]:
         """The block as JSON-ready values; ``FitOptions.from_dict(o.to_dict()) == o``."""
@@ -126,8 +148,16 @@ class FitOptions:
             "seed": self.seed,
             "loo": self.loo,
         }
-        d.update(_plain(self.extra))
+        for name in ("reseed_rounds", "min_region_fraction", "prune_fraction"):
+            if getattr(self, name) is not None:
+                d[name] = getattr(self, name)
         return d
+
+
+def _unknown_fit_key(key: Any, known: Sequence[str]) -> str:
+    close = difflib.get_close_matches(str(key), known, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return f"fit: unknown key {key!r}{hint}; valid keys: {', '.join(known)}"
 
 
 @dataclass(frozen=True, eq=False)

@@ -68,14 +68,8 @@ def prepare_keys(job: Job, mesh) -> tuple[list[KeySpec], dict[str, tuple[np.ndar
 def settings_from_job(job: Job) -> FitSettings:
     """The solver settings of a job's ``fit`` block."""
     o = job.fit_options
-    extra = dict(o.extra)
-    kw: dict[str, Any] = {}
-    for name in ("reseed_rounds",):
-        if name in extra:
-            kw[name] = int(extra.pop(name))
-    for name in ("min_region_fraction", "prune_fraction"):
-        if name in extra:
-            kw[name] = float(extra.pop(name))
+    kw: dict[str, Any] = {name: getattr(o, name) for name in ("reseed_rounds", "min_region_fraction", "prune_fraction")
+                          if getattr(o, name) is not None}
     try:
         free = check_free(o.free)
     except ValueError as e:

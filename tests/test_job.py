@@ -102,7 +102,7 @@ def test_full_job_fields(job_dir: Path):
         toon={"shadow_threshold": 0.1, "highlight_threshold": 0.8, "base_color": [1, 0.5, 0.2]},
         targets={"tones": 3, "palette": {"shadow": [0, 0, 0.3], "lit": [0.8, 0.8, 0.8], "highlight": [1, 1, 1]}},
         fit={"max_edits": 3, "free": ["position", "gain"], "min_iou": 0.95, "backend": "embree", "seed": 7,
-             "anneal": [0.1, 0.02], "levels": [64, 128]},
+             "reseed_rounds": 1, "min_region_fraction": 0.01},
     )
     data["keyframes"][0]["frame"] = 12
     job = load_job(_write(job_dir, data))
@@ -111,7 +111,7 @@ def test_full_job_fields(job_dir: Path):
     assert job.palette == {"shadow": (0.0, 0.0, 0.3), "lit": (0.8, 0.8, 0.8), "highlight": (1.0, 1.0, 1.0)}
     fo = job.fit_options
     assert (fo.max_edits, fo.free, fo.min_iou, fo.backend, fo.seed) == (3, ("position", "gain"), 0.95, "embree", 7)
-    assert fo.extra == {"anneal": [0.1, 0.02], "levels": [64, 128]}
+    assert (fo.reseed_rounds, fo.min_region_fraction, fo.prune_fraction) == (1, 0.01, None)
     assert job.keyframes[0].frame == 12.0
     # Z up: azimuth/elevation converted (x, y, z) -> (x, -z, y).
     el, az = np.radians(60), np.radians(30)
@@ -216,15 +216,17 @@ def test_unknown_keys_everywhere(job_dir: Path):
     data = _job_data(meshh="x", toon={"shadow_treshold": 0.1}, targets={"tones": 2, "palette": {"shade": [0, 0, 0]}})
     data["keyframes"][0]["targt"] = "x.png"
     data["camera"]["zoom"] = 2
+    data["fit"] = {"max_edit": 2}
     with pytest.raises(JobError) as e:
         load_job(_write(job_dir, data))
     probs = _problems(e)
+    assert any(p.startswith("fit: unknown key 'max_edit'") and "did you mean 'max_edits'" in p for p in probs)
     assert any(p.startswith("(top level): unknown key 'meshh'") and "did you mean 'mesh'" in p for p in probs)
     assert any(p.startswith("toon: unknown key 'shadow_treshold'") and "did you mean 'shadow_threshold'" in p for p in probs)
     assert any(p.startswith("targets.palette: unknown key 'shade'") for p in probs)
     assert any(p.startswith("keyframes[0]: unknown key 'targt'") and "did you mean 'target'" in p for p in probs)
     assert any(p.startswith("camera: unknown key 'zoom'") for p in probs)
-    assert len(probs) == 5
+    assert len(probs) == 6
 
 
 def test_every_problem_reported_with_its_path(job_dir: Path):
@@ -315,8 +317,8 @@ def test_fit_options_checks_values():
         FitOptions(free=("position", "colour"))
     with pytest.raises(ShadingRigError, match="fit.max_edits"):
         FitOptions(max_edits=0)
-    o = FitOptions.from_dict({"max_edits": 2, "free": ["gain"], "lm_steps": 30})
-    assert o.free == ("gain",) and o.extra == {"lm_steps": 30}
+    o = FitOptions.from_dict({"max_edits": 2, "free": ["gain"], "reseed_rounds": 2})
+    assert o.free == ("gain",) and o.reseed_rounds == 2
     assert FitOptions.from_dict(o.to_dict()) == o
 
 
@@ -326,7 +328,7 @@ def test_schema_matches_the_code():
     assert tuple(free_enum) == KEY_PARAMS
     assert set(s["properties"]["toon"]["properties"]) == {f.name for f in dataclasses.fields(Toon)}
     assert set(s["$defs"]["camera"]["properties"]) == {f.name for f in dataclasses.fields(Camera)}
-    assert set(s["properties"]["fit"]["properties"]) == {f.name for f in dataclasses.fields(FitOptions)} - {"extra"}
+    assert set(s["properties"]["fit"]["properties"]) == {f.name for f in dataclasses.fields(FitOptions)}
 
 
 # ----------------------------------------------------------------------------- writing
@@ -342,7 +344,7 @@ def _same_job(a, b) -> None:
 
 
 def test_write_job_round_trips_with_relative_paths(job_dir: Path):
-    data = _job_data(toon={"highlight_threshold": 0.6}, targets={"tones": 3, "palette": None}, fit={"seed": 3, "x": {"y": [1, 2]}})
+    data = _job_data(toon={"highlight_threshold": 0.6}, targets={"tones": 3, "palette": None}, fit={"seed": 3, "prune_fraction": 0.002})
     data["keyframes"][0]["frame"] = 4
     job = load_job(_write(job_dir, data))
     out = job_dir / "elsewhere" / "deep" / "copy.json"
@@ -351,7 +353,7 @@ def test_write_job_round_trips_with_relative_paths(job_dir: Path):
     assert d["mesh"] == "../../suzanne.obj"
     assert d["keyframes"][0]["target"] == "../../paint/key_left.png"
     assert "camera" not in d["keyframes"][0] and d["keyframes"][1]["camera"]["position"] == [3.0, 1.0, 7.0]
-    assert d["fit"]["x"] == {"y": [1, 2]}
+    assert d["fit"]["prune_fraction"] == 0.002
     assert '"light": [' in out.read_text()  # vectors on one line
     again = load_job(out)
     _same_job(job, again)
@@ -390,3 +392,16 @@ def test_keyframe_equality_and_immutability():
         k.name = "b"  # type: ignore[misc]
     with pytest.raises(ValueError):
         k.light[0] = 2.0
+
+
+def test_a_misspelt_fit_key_is_refused_with_a_hint(tmp_path):
+    """``"fit": {"max_edit": 2}`` was silently ignored (the fit ran with 8 edits)."""
+    with pytest.raises(ShadingRigError, match=r"fit: unknown key 'max_edit' \(did you mean 'max_edits'\?\)"):
+        FitOptions.from_dict({"max_edit": 2})
+    o = FitOptions.from_dict({"reseed_rounds": 0, "prune_fraction": 0.01})
+    assert (o.reseed_rounds, o.prune_fraction, o.min_region_fraction) == (0, 0.01, None)
+    assert FitOptions.from_dict(o.to_dict()) == o
+    for bad, frag in (({"reseed_rounds": -1}, "reseed_rounds must be a whole number ≥ 0"),
+                      ({"prune_fraction": 1.5}, r"prune_fraction must be a number in \[0, 1\)")):
+        with pytest.raises(ShadingRigError, match=frag):
+            FitOptions.from_dict(bad)
