@@ -196,12 +196,13 @@ def run_job(
         for r in loo_rows:
             r["fit_iou"] = min(k["iou"] for k in key_rows if k["key"] == r["key"])  # the fit's own, beside it
 
+    # the rig's record of its fit holds no timings: the same job gives the same rig.json, byte for byte
+    # (times are in summary.json, the report and the log)
     fit_block = {
         "shadingrig": __version__,
         "job": str(job.path),
-        "keys": key_rows,
+        "keys": [{k: v for k, v in row.items() if k != "seconds"} for row in key_rows],
         "edits": len(rig.edits),
-        "seconds": round(fit_seconds, 3),
         "min_iou": threshold,
         "settings": {"max_edits": settings.max_edits, "free": list(settings.free), "backend": settings.backend},
     }

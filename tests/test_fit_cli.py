@@ -200,9 +200,10 @@ def test_rig_has_a_fit_block_with_per_key_metrics(loop):
     assert rig.fit is not None
     assert rig.fit["min_iou"] == 0.5
     assert rig.fit["edits"] == len(rig.edits)
-    assert rig.fit["keys"] == summary["keys"]
-    for field in ("iou", "accuracy", "boundary_px", "iterations", "seconds", "status"):
+    assert rig.fit["keys"] == [{k: v for k, v in row.items() if k != "seconds"} for row in summary["keys"]]
+    for field in ("iou", "accuracy", "boundary_px", "iterations", "status"):
         assert field in rig.fit["keys"][0], field
+    assert "seconds" not in json.dumps(rig.fit)  # timings live in summary.json: a rig is reproducible byte for byte
 
 
 def test_report_embeds_the_images(loop):
@@ -228,6 +229,13 @@ def test_quiet_real_fit_prints_nothing_and_min_iou_decides_the_exit_code(loop, t
     assert again["keys"][0]["iou"] == pytest.approx(first, abs=1e-9)  # one job, one answer
     assert again["ok"] is (first >= threshold)
     assert Rig.load(tmp_path / "out" / "rig.json").fit["min_iou"] == threshold
+    # the same job gives the same rig file: everything but what the threshold decides is equal
+    a, b = (json.loads(p.read_text()) for p in (loop["out"] / "rig.json", tmp_path / "out" / "rig.json"))
+    for d in (a, b):
+        d["fit"]["min_iou"] = None
+        for row in d["fit"]["keys"]:
+            row["ok"] = None
+    assert a == b
 
 
 # ---------------------------------------------------- the CLI around a stub fit
