@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 from pathlib import Path
@@ -58,6 +59,10 @@ def render_rig(
     rig = Rig.load(rig_path)
     if rig.mesh_path is None:
         raise ShadingRigError(f"{rig_path}: the rig names no mesh.path to render")
+    if rig.drive == "frame" and frame is None:
+        raise ShadingRigError(f"{rig_path} is driven by frame: give --frame N")
+    if frame is not None and not math.isfinite(frame):
+        raise ShadingRigError(f"--frame must be a finite number, got {frame}")
     mesh = load_mesh(rig.mesh_path)
     if camera_path is not None:
         camera = load_camera(camera_path)
@@ -66,8 +71,6 @@ def render_rig(
     else:
         w, h = size or (512, 512)
         camera = Camera.framing(mesh, w, h)
-    if rig.drive == "frame" and frame is None:
-        raise ShadingRigError(f"{rig_path} is driven by frame: give --frame N")
     gb = gbuffer(mesh, camera, backend=backend, light=light if rig.toon.cast_shadows else None)
     if not gb.mask.any():
         raise ShadingRigError(f"the camera does not see the mesh {mesh.path}: aim its target at the mesh")

@@ -254,6 +254,10 @@ def _schema_message(err: jsonschema.ValidationError) -> list[str]:
         return [f"{path} must be one of {', '.join(json.dumps(v) for v in err.validator_value)}, got {inst!r}"]
     if err.validator == "oneOf" and parts and parts[-1] == "light":
         return [f'{path} must be [x, y, z] or {{"azimuth": deg, "elevation": deg}}, got {inst!r}']
+    if err.validator == "pattern" and parts == ["name"]:
+        return [f"name {inst!r} holds a control character: a job's name is one line of printable text"]
+    if err.validator == "maxLength" and parts and parts[-1] == "name":
+        return [f"{path} is {len(inst)} characters long: at most {err.validator_value} (it names files)"]
     if err.validator == "pattern" and parts and parts[-1] == "name":
         return [f"{path} {inst!r} may hold only letters, digits, '_', '.' and '-', starting with a letter or digit (it names files)"]
     if err.validator == "minItems" and parts == ["keyframes"]:

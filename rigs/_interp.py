@@ -21,6 +21,7 @@ first and after the last key).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from functools import lru_cache
 
@@ -172,6 +173,8 @@ def rig_params(rig: Rig, light: Float[np.ndarray, " 3"], frame: float | None = N
     **Returns:** ``position (E, 3)``, ``pivot (E, 3)``, scalars ``(E,)`` for
     each of MODEL.md's parameters, and ``projection (E,)`` (0 pivot, 1 light).
     """
+    if frame is not None and not math.isfinite(float(frame)):
+        raise ShadingRigError(f"the frame must be a finite number, got {frame!r}")
     rows = []
     for e in rig.edits:
         if rig.drive == "frame":

@@ -167,3 +167,19 @@ def test_camera_sizes_are_bounded(size, fragment):
                       ({"width": float("inf")}, "positive whole number"), ({"width": float("nan")}, "positive whole number")):
         with pytest.raises(ShadingRigError, match=frag):
             Camera.from_dict({**d, "width": 64, "height": 64, **bad})
+
+
+def test_render_frame_nan_is_refused_before_any_work(tmp_path):
+    """``render --frame nan`` on a frame-driven rig raised IndexError."""
+
+    def by_frame(d):
+        d["drive"] = "frame"
+        for e in d["edits"]:
+            for i, k in enumerate(e["keys"]):
+                k["frame"] = float(1 + 10 * i)
+
+    path = rig_file(tmp_path, by_frame)
+    for bad in ("nan", "inf"):
+        r = cli.run("render", path, "-o", tmp_path / "look.png", "--camera", CAMERA, "--size", "32x32", "--light", cli.LIGHT, "--frame", bad)
+        cli.assert_user_error(r, "--frame must be a finite number")
+    assert not (tmp_path / "look.png").exists()

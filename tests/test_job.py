@@ -405,3 +405,14 @@ def test_a_misspelt_fit_key_is_refused_with_a_hint(tmp_path):
                       ({"prune_fraction": 1.5}, r"prune_fraction must be a number in \[0, 1\)")):
         with pytest.raises(ShadingRigError, match=frag):
             FitOptions.from_dict(bad)
+
+
+def test_names_that_cannot_name_files_are_refused(job_dir: Path):
+    """A 300-character keyframe name made ``paintover`` fail with ENAMETOOLONG; a newline in a job name reached the rig."""
+    data = _job_data(name="job\nname")
+    data["keyframes"][0]["name"] = "k" * 101
+    with pytest.raises(JobError) as e:
+        load_job(_write(job_dir, data))
+    probs = _problems(e)
+    assert "name 'job\\nname' holds a control character: a job's name is one line of printable text" in probs
+    assert "keyframes[0].name is 101 characters long: at most 100 (it names files)" in probs
