@@ -56,6 +56,11 @@ def render_rig(
     """``shadingrig render``: the rig's toon image under ``light`` as RGBA PNG (and the field as .npy)."""
     from shadingrig.render import Camera, gbuffer, load_mesh, render_field, render_tones, tone_rgba
 
+    from shadingrig.rigs import check_output_file
+
+    check_output_file(out)
+    if field_path is not None:
+        check_output_file(field_path, "--field")
     rig = Rig.load(rig_path)
     if rig.mesh_path is None:
         raise ShadingRigError(f"{rig_path}: the rig names no mesh.path to render")

@@ -45,7 +45,7 @@ from typing import Any
 
 from shadingrig import __version__
 
-from ..rigs._atomic import write_text_atomic
+from ..rigs._atomic import check_output_folder, write_text_atomic
 from ..rigs._errors import ShadingRigError
 from ._worker import limit_threads_in_process, threads_limited, worker_env
 
@@ -724,6 +724,7 @@ def run_batch(
     """
     t0 = time.perf_counter()
     entries = read_manifest(manifest)
+    check_output_folder(out_dir)
     if sum(x is not None for x in (scheduler, dask, client)) > 1:
         raise ShadingRigError("give one of --scheduler and --dask, not both")
     if workers is not None and workers < 1:

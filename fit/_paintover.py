@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..rigs._atomic import write_bytes_atomic
+from ..rigs._atomic import check_output_folder, write_bytes_atomic
 from ..rigs._errors import ShadingRigError
 from ..rigs._rig import Rig
 from ._job import Job, Keyframe, write_job
@@ -78,7 +78,7 @@ def write_paintover(
     """
     from ..render import load_mesh
 
-    out = Path(out_dir).resolve()
+    out = check_output_folder(out_dir).resolve()
     pngs = [out / f"{k.name}.png" for k in job.keyframes]
     job_path = out / "job.json"
     if not overwrite:

@@ -25,7 +25,7 @@ import numpy as np
 
 from shadingrig import __version__
 from shadingrig.render import gbuffer, load_mesh, render_tones
-from shadingrig.rigs import Rig, ShadingRigError, write_text_atomic
+from shadingrig.rigs import Rig, ShadingRigError, check_output_folder, write_text_atomic
 
 from ._between import between_keys, stability_rows
 from ._fit import FitSettings, KeySpec, Painting, Progress, fit_rig
@@ -119,7 +119,7 @@ def run_job(
     """
     t_start = time.perf_counter()
     job = job_path if isinstance(job_path, Job) else load_job(job_path, overrides)
-    out = Path(out_dir)
+    out = check_output_folder(out_dir)
     mesh = load_mesh(job.mesh_path)
     keys, per_frame = prepare_keys(job, mesh)
     init_rig = Rig.load(init) if isinstance(init, (str, os.PathLike)) else init

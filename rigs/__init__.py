@@ -3,6 +3,7 @@
 No JAX is needed to load, save or evaluate a rig's keys.
 """
 
+from ._atomic import check_output_file as check_output_file, check_output_folder as check_output_folder
 from ._atomic import write_bytes_atomic as write_bytes_atomic, write_text_atomic as write_text_atomic
 from ._errors import RigError as RigError, ShadingRigError as ShadingRigError
 from ._interp import (

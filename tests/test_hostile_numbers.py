@@ -183,3 +183,42 @@ def test_render_frame_nan_is_refused_before_any_work(tmp_path):
         r = cli.run("render", path, "-o", tmp_path / "look.png", "--camera", CAMERA, "--size", "32x32", "--light", cli.LIGHT, "--frame", bad)
         cli.assert_user_error(r, "--frame must be a finite number")
     assert not (tmp_path / "look.png").exists()
+
+
+# ------------------------------------------------------------------ output paths
+@pytest.mark.parametrize("where", ["folder_for_file", "under_a_file"])
+def test_render_output_that_cannot_be_written_is_refused_before_any_work(tmp_path, where):
+    a_file = tmp_path / "taken"
+    a_file.write_text("x")
+    out = tmp_path if where == "folder_for_file" else a_file / "look.png"
+    r = cli.run("render", RIG, "-o", out, "--camera", CAMERA, "--size", "32x32", "--light", cli.LIGHT)
+    msg = cli.assert_user_error(r, str(out))
+    assert ("is a folder" in msg) if where == "folder_for_file" else ("is a file" in msg)
+
+
+@pytest.mark.parametrize("command", ["fit", "paintover", "export", "batch"])
+@pytest.mark.parametrize("where", ["a_file", "under_a_file"])
+def test_output_folders_that_cannot_be_made_are_refused_before_any_work(tmp_path, monkeypatch, command, where):
+    import shadingrig.fit._run as run_module
+
+    def no_solve(*a, **k):
+        pytest.fail("the solve ran: the output folder should have been refused first")
+
+    monkeypatch.setattr(run_module, "fit_rig", no_solve)
+    a_file = tmp_path / "taken"
+    a_file.write_text("x")
+    out = a_file if where == "a_file" else a_file / "deeper" / "out"
+    from shadingrig.fit._targets import write_labels_png
+
+    cam = json.loads(CAMERA.read_text())
+    write_labels_png(tmp_path / "k.png", np.ones((cam["height"], cam["width"]), np.int32))
+    job = tmp_path / "job.json"
+    job.write_text(json.dumps({"mesh": str(RIG.parent / "meshes" / "spot.obj"), "camera": cam,
+                               "keyframes": [{"name": "k", "light": [0.3, 0.8, 0.5], "target": "k.png"}]}))
+    manifest = tmp_path / "m.json"
+    manifest.write_text(json.dumps([str(job)]))
+    args = {"fit": ("fit", job), "paintover": ("paintover", job), "export": ("export", RIG, "--to", "osl"),
+            "batch": ("batch", manifest)}[command]
+    r = cli.run(*args, "-o", out)
+    msg = cli.assert_user_error(r, str(out))
+    assert "is a file" in msg

@@ -30,7 +30,7 @@ def _job(tmp_path: Path, **changes) -> Path:
             {"name": "key_left", "light": [-0.6, 0.4, 0.7]},
             {"name": "key_side", "light": {"azimuth": 80, "elevation": 10}, "camera": {"position": [2.0, 1.5, 10.5]}},
         ],
-        "fit": {"max_edits": 3, "seed": 5, "anneal": [0.1, 0.02]},
+        "fit": {"max_edits": 3, "seed": 5, "reseed_rounds": 1},
     }
     data.update(changes)
     p = tmp_path / "job.json"

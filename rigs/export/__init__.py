@@ -94,6 +94,9 @@ def export_rig(rig: Rig, to: str, out_dir: str | os.PathLike[str], **options: An
     from .._schema import validate_rig
 
     validate_rig(rig, source=f"export {to}")  # an exporter is given only a rig that a rig file could hold
+    from .._atomic import check_output_folder
+
+    check_output_folder(out_dir)
     module, func = EXPORTERS[to]
     fn = getattr(import_module(module, __name__), func)
     out = Path(out_dir)
