@@ -23,6 +23,7 @@ Vertex normals follow MODEL.md:
 from __future__ import annotations
 
 import hashlib
+import io
 import os
 from dataclasses import dataclass
 from functools import cached_property
@@ -348,7 +349,18 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     import trimesh
 
     try:
-        loaded = trimesh.load(str(p), file_type=ext, process=False)
+        if ext == "obj":
+            # OBJ is text: read it as UTF-8, else Latin-1 (every byte is a character), so a comment in another
+            # encoding is no error and trimesh never guesses the encoding (its guess needs charset_normalizer)
+            raw = p.read_bytes()
+            try:
+                raw.decode("utf-8")
+            except UnicodeDecodeError:
+                raw = raw.decode("latin-1").encode("utf-8")
+            loaded = trimesh.load(io.BytesIO(raw), file_type=ext, process=False,
+                                  resolver=trimesh.resolvers.FilePathResolver(str(p)))
+        else:
+            loaded = trimesh.load(str(p), file_type=ext, process=False)
     except ShadingRigError:
         raise
     except Exception as e:  # trimesh raises many types on a bad file

@@ -231,3 +231,19 @@ def test_mesh_from_arrays_errors():
         mesh_from_arrays(np.array([[0, 0, 0], [1, 0, 0], [0, np.inf, 0]]), np.array([[0, 1, 2]]), name="bad")
     with pytest.raises(ShadingRigError, match="no faces"):
         mesh_from_arrays(v, np.zeros((0, 3), dtype=np.int64), name="bad")
+
+
+def test_an_obj_in_latin_1_or_utf_8_reads_alike(tmp_path, spot):
+    """A valid OBJ with one Latin-1 comment was refused with "No module named 'charset_normalizer'"."""
+    src = (MESHES / "spot.obj").read_bytes()
+    for name, head in (("latin1.obj", "# café crème\n".encode("latin-1")), ("utf8.obj", "# café ✓\n".encode("utf-8"))):
+        (tmp_path / name).write_bytes(head + src)
+        m = load_mesh(tmp_path / name)
+        assert np.array_equal(m.vertices, spot.vertices) and np.array_equal(m.faces, spot.faces), name
+
+
+def test_a_garbage_obj_is_a_named_error(tmp_path):
+    p = tmp_path / "garbage.obj"
+    p.write_bytes(np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes())
+    with pytest.raises(ShadingRigError, match=str(p)):
+        load_mesh(p)
