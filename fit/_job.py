@@ -40,7 +40,7 @@ from jaxtyping import Float
 
 from ..render._camera import Camera
 from ..rigs._atomic import write_text_atomic
-from ..rigs._errors import ProblemsError, ShadingRigError
+from ..rigs._errors import ProblemsError, ShadingRigError, why_not_a_file
 from ..rigs._lights import normalize_light
 from ..rigs._rig import KEY_PARAMS, Toon
 from ..rigs._schema import SAME_LIGHT_EPS, json_path
@@ -152,6 +152,14 @@ class FitOptions:
             if getattr(self, name) is not None:
                 d[name] = getattr(self, name)
         return d
+
+
+def _resolved(p: Path) -> Path:
+    """``p`` made absolute, its links followed where they lead somewhere (a link loop stays as written)."""
+    try:
+        return p.resolve()
+    except (RuntimeError, OSError):
+        return Path(os.path.abspath(p))
 
 
 def _unknown_fit_key(key: Any, known: Sequence[str]) -> str:
@@ -431,9 +439,9 @@ def _build_job(data: Mapping[str, Any], path: Path, require_targets: bool) -> Jo
     problems: list[str] = []
     up = data.get("up", "Y")
 
-    mesh_path = (base / data["mesh"]).resolve()
+    mesh_path = _resolved(base / data["mesh"])
     if not mesh_path.is_file():
-        what = "is a directory, not a mesh file" if mesh_path.is_dir() else "does not exist"
+        what = why_not_a_file(mesh_path, "a mesh file")
         problems.append(f"mesh: {mesh_path} {what}: fix the path (relative to the job file)")
 
     toon = _toon_from_dict(data.get("toon", {}))
@@ -502,10 +510,10 @@ def _build_job(data: Mapping[str, Any], path: Path, require_targets: bool) -> Jo
 
         target: Path | None = None
         if "target" in kf:
-            target = (base / kf["target"]).resolve()
+            target = _resolved(base / kf["target"])
             if require_targets and not target.is_file():
                 problems.append(
-                    f"{where}.target: {target} does not exist: paint it over the template from "
+                    f"{where}.target: {target} {why_not_a_file(target, 'an image')}: paint it over the template from "
                     "`shadingrig paintover` (paths are relative to the job file)"
                 )
         elif require_targets:

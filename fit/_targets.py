@@ -29,7 +29,8 @@ import numpy as np
 from jaxtyping import Bool, Float, Int, Int8, UInt8
 
 from ..rigs._atomic import write_bytes_atomic
-from ..rigs._errors import ShadingRigError
+from ..rigs._errors import ShadingRigError, why_not_a_file
+from ..rigs._limits import IMAGE_SIDE_MAX
 
 NOT_CARED = -1
 """Label of a pixel the painting does not constrain."""
@@ -48,17 +49,29 @@ def _where(path: str | os.PathLike[str]) -> str:
     return str(path)
 
 
-def _pixels(path: str | os.PathLike[str]) -> tuple[Float[np.ndarray, "H W 3"], Float[np.ndarray, "H W"] | None, tuple[int, int]]:
-    """Open an image: RGB in [0, 1], alpha in [0, 1] or ``None``, and ``(width, height)``."""
+def _pixels(path: str | os.PathLike[str], size: tuple[int, int] | None = None
+            ) -> tuple[Float[np.ndarray, "H W 3"], Float[np.ndarray, "H W"] | None, tuple[int, int]]:
+    """Open an image: RGB in [0, 1], alpha in [0, 1] or ``None``, and ``(width, height)``.
+
+    With ``size``, an image of another size is refused from its header, before its pixels are decoded
+    (a decompression bomb or an 8000² painting costs nothing); images past ``IMAGE_SIDE_MAX`` a side always are.
+    """
     from PIL import Image, UnidentifiedImageError
 
     name = _where(path)
     p = Path(path)
     if not p.is_file():
-        what = "is a directory, not an image" if p.is_dir() else "does not exist"
-        raise ShadingRigError(f"{name}: the target {what}: paint it over the template from `shadingrig paintover`")
+        raise ShadingRigError(f"{name}: the target {why_not_a_file(p, 'an image')}: paint it over the template from `shadingrig paintover`")
     try:
         with Image.open(p) as img:
+            w, h = img.size
+            if size is not None and (w, h) != tuple(int(x) for x in size):
+                raise ShadingRigError(
+                    f"{name} is {w}×{h} but the camera is {size[0]}×{size[1]}: "
+                    "render the template with `shadingrig paintover` or resize"
+                )
+            if max(w, h) > IMAGE_SIDE_MAX:
+                raise ShadingRigError(f"{name} is {w}×{h}: images are at most {IMAGE_SIDE_MAX} pixels a side")
             img.load()
             mode = img.mode
             size = img.size
@@ -73,8 +86,12 @@ def _pixels(path: str | os.PathLike[str]) -> tuple[Float[np.ndarray, "H W 3"], F
                 has_alpha = mode in ("RGBA", "LA", "PA", "La", "RGBa") or "transparency" in img.info
                 a = np.asarray(img.convert("RGBA" if has_alpha else "RGB"), dtype=np.float64) / 255.0
                 rgb, alpha = a[..., :3], (a[..., 3] if has_alpha else None)
+    except ShadingRigError:
+        raise
     except UnidentifiedImageError:
         raise ShadingRigError(f"{name}: not an image that can be read (save the painting as PNG)") from None
+    except Image.DecompressionBombError as e:
+        raise ShadingRigError(f"{name}: refused as a decompression bomb ({e})") from None
     except (OSError, ValueError, SyntaxError) as e:
         raise ShadingRigError(f"{name}: cannot read the image ({e}); save it again as PNG") from None
     return rgb, alpha, size
@@ -147,12 +164,7 @@ def read_target(
     image, unreadable, of another size, or when the palette lacks a colour.
     """
     name = _where(path)
-    rgb, alpha, (w, h) = _pixels(path)
-    if (w, h) != (int(width), int(height)):
-        raise ShadingRigError(
-            f"{name} is {w}×{h} but the camera is {width}×{height}: "
-            "render the template with `shadingrig paintover` or resize"
-        )
+    rgb, alpha, _ = _pixels(path, (int(width), int(height)))
     return labels_from_rgb(rgb, alpha, tones, palette, name)
 
 

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from jaxtyping import Float, Int
 
-from ..rigs._errors import ShadingRigError
+from ..rigs._errors import ShadingRigError, why_not_a_file
 
 MESH_FORMATS: tuple[str, ...] = ("obj", "ply", "stl", "glb", "gltf")
 """File extensions :func:`load_mesh` reads (through trimesh)."""
@@ -337,8 +337,7 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     p = Path(path)
     name = str(path)
     if not p.is_file():
-        what = "is a directory, not a mesh file" if p.is_dir() else "does not exist"
-        raise ShadingRigError(f"{name}: the mesh file {what}; check the path")
+        raise ShadingRigError(f"{name}: the mesh file {why_not_a_file(p, 'a mesh file')}; check the path")
     ext = p.suffix.lower().lstrip(".")
     if ext not in MESH_FORMATS:
         raise ShadingRigError(

@@ -37,3 +37,18 @@ class RigError(ProblemsError):
     ``problems`` lists every problem found, each prefixed with its JSON path
     (``"edits[2].keys[0].size must be in (0, 1], got 0"``).
     """
+
+
+def why_not_a_file(path, kind: str) -> str:
+    """Why ``path`` cannot be read as a ``kind`` file, for a message: ``"is a folder, not a <kind>"``,
+    ``"is a symbolic link that leads nowhere (a loop, or to a missing file)"`` or ``"does not exist"``."""
+    import os
+
+    p = os.fspath(path)
+    if os.path.isdir(p):
+        return f"is a folder, not {kind}"
+    if os.path.islink(p):
+        return "is a symbolic link that leads nowhere (a loop, or to a missing file)"
+    if os.path.exists(p):
+        return f"is not a regular file (a device or a pipe), not {kind}"
+    return "does not exist"

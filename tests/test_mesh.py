@@ -152,7 +152,7 @@ def _raises(path, *words):
 
 def test_missing_file(tmp_path):
     _raises(tmp_path / "nope.obj", "does not exist")
-    _raises(tmp_path, "directory")
+    _raises(tmp_path, "is a folder, not a mesh file")
 
 
 def test_unknown_format(tmp_path):

@@ -129,7 +129,7 @@ def test_wrong_size_message(tmp_path: Path):
 def test_missing_unreadable_and_not_images(tmp_path: Path):
     with pytest.raises(ShadingRigError, match=r"nope.png: the target does not exist"):
         read_target(tmp_path / "nope.png", 4, 4)
-    with pytest.raises(ShadingRigError, match=r"is a directory"):
+    with pytest.raises(ShadingRigError, match=r"is a folder, not an image"):
         read_target(tmp_path, 4, 4)
     (tmp_path / "notes.png").write_text("this is not an image")
     with pytest.raises(ShadingRigError, match=r"notes.png: not an image"):
@@ -175,3 +175,37 @@ def test_check_target():
         check_target(np.array([[-1, -1, 1], [1, -1, -1]], np.int8), mask, "paint/a.png")
     with pytest.raises((ShadingRigError, TypeError)):  # TypeError under jaxtyping's shape checks
         check_target(labels, mask[:1], "paint/a.png")
+
+
+# ------------------------------------------------------------------ hostile files (issue 10)
+def test_a_target_of_the_wrong_size_is_refused_from_its_header(tmp_path, monkeypatch):
+    """An 8000² target was decoded (2.2 GB, 9.6 s) before its size was refused; a bomb raised Pillow's error."""
+    from PIL import ImageFile
+
+    from shadingrig.fit._targets import read_target
+
+    big = tmp_path / "big.png"
+    Image.new("L", (8000, 8000), 0).save(big)
+    loads = []
+    real_load = ImageFile.ImageFile.load
+    monkeypatch.setattr(ImageFile.ImageFile, "load", lambda self: loads.append(1) or real_load(self))
+    with pytest.raises(ShadingRigError, match=r"big.png is 8000×8000 but the camera is 64×64"):
+        read_target(big, 64, 64)
+    assert loads == []  # refused before the pixels were decoded
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)  # Pillow then takes a 64² image for a bomb
+    small = tmp_path / "small.png"
+    Image.new("L", (64, 64), 0).save(small)
+    with pytest.raises(ShadingRigError, match="decompression bomb"):
+        read_target(small, 64, 64)
+
+
+def test_targets_that_are_folders_or_link_loops_say_so(tmp_path):
+    from shadingrig.fit._targets import read_target
+
+    (tmp_path / "dir.png").mkdir()
+    with pytest.raises(ShadingRigError, match="dir.png: the target is a folder, not an image"):
+        read_target(tmp_path / "dir.png", 8, 8)
+    loop = tmp_path / "loop.png"
+    loop.symlink_to(tmp_path / "loop.png")
+    with pytest.raises(ShadingRigError, match="loop.png: the target is a symbolic link that leads nowhere"):
+        read_target(loop, 8, 8)
