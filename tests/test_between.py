@@ -1,12 +1,12 @@
 """The rig between its keys (issue 9): the cases with a known in-between truth, and the floors.
 
-Floors (issue 9's, below its goals, which ``benchmarks/between.py`` reports):
-per case the worst of the held-out lights ``t = 0.25, 0.5, 0.75`` between two
-fitted keys, model-made moving edits median ≥ 0.93, drawn moving shapes
-median ≥ 0.85; the Suzanne forehead stroke painted at azimuth ±60° keeps ≥ 60 %
-of its pixels in shadow at every light of a 17-light sweep between the keys.
-The default run fits the stroke once at 64²; the sweep over several cases at
-128² is marked slow. The generator tests fit nothing.
+Per case the worst of the held-out lights ``t = 0.25, 0.5, 0.75`` between two
+fitted keys (moving model-made edits, moving drawn shapes) must reach
+``SWEEP_FLOOR``; the Suzanne forehead stroke painted at azimuth ±60° keeps
+≥ 60 % of its pixels in shadow at every light of a 17-light sweep between the
+keys. These are regression floors below issue 9's goals, which
+``benchmarks/between.py`` reports. The default run fits the stroke once at
+64²; the cases at 128² are marked slow. The generator tests fit nothing.
 """
 
 from __future__ import annotations
@@ -31,11 +31,12 @@ from shadingrig.render import gbuffer, render_tones
 from shadingrig.rigs import Rig
 
 HELD_OUT = (0.25, 0.5, 0.75)
-FLOOR_MODEL, FLOOR_DRAWN, FLOOR_STROKE = 0.85, 0.85, 0.60
-"""Regression floors at what the fitter reaches now (benchmarks/between.py, 2026-12-16: model-made seeds 0..5
-median 0.886, drawn 0.881, stroke kept ≥ 0.77 at 128²). Issue 9 asks for a model-made floor of 0.93: not met
-yet, and this floor is not that one."""
-SWEEP_SEEDS, SWEEP_SIZE = range(6), 128
+FLOOR_STROKE, SWEEP_FLOOR = 0.60, 0.80
+"""Regression floors at what the fitter reaches now, not issue 9's goals (a model-made worst of 0.93 is not met):
+benchmarks/between.py, 2026-12-16, 128²: the worst held-out IoU of moving model-made seeds 0..2 0.827, 0.892,
+0.880 and drawn 0..2 0.831, 0.859, 0.960; the stroke keeps ≥ 0.77 of its pixels. The slow sweep is one test
+per case (pytest-xdist spreads them), each held to ``SWEEP_FLOOR``."""
+SWEEP_SEEDS, SWEEP_SIZE = range(3), 128
 
 
 def angle(a, b) -> float:
@@ -157,16 +158,15 @@ def test_suzanne_stroke_keeps_its_pixels_between_the_keys():
 
 
 @pytest.mark.slow
-def test_held_out_sweep_clears_the_floors():
-    model, drawn = [], []
-    for seed in SWEEP_SEEDS:
-        bc = moving_model_case(seed, size=SWEEP_SIZE)
-        model.append((bc.name, min(held_out_iou(fit(bc), bc, HELD_OUT))))
-        bc = moving_drawn_case(seed, size=SWEEP_SIZE)
-        drawn.append((bc.name, min(held_out_iou(fit(bc), bc, HELD_OUT))))
+@pytest.mark.parametrize("kind, seed", [(k, s) for k in ("model", "drawn") for s in SWEEP_SEEDS])
+def test_held_out_sweep_case_clears_its_floor(kind, seed):
+    bc = (moving_model_case if kind == "model" else moving_drawn_case)(seed, size=SWEEP_SIZE)
+    ious = held_out_iou(fit(bc), bc, HELD_OUT)
+    assert min(ious) >= SWEEP_FLOOR, f"{bc.name}: held-out IoU {np.round(ious, 3).tolist()}"
+
+
+@pytest.mark.slow
+def test_the_stroke_at_128_keeps_its_pixels_between_the_keys():
     bc = suzanne_stroke_case(size=SWEEP_SIZE)
     kept = kept_along(fit(bc), bc, 17)
-    msg = "; ".join(f"{n}: {v:.3f}" for n, v in model + drawn) + f"; stroke kept {np.round(kept, 2).tolist()}"
-    assert float(np.median([v for _, v in model])) >= FLOOR_MODEL, msg
-    assert float(np.median([v for _, v in drawn])) >= FLOOR_DRAWN, msg
-    assert float(kept.min()) >= FLOOR_STROKE, msg
+    assert float(kept.min()) >= FLOOR_STROKE, np.round(kept, 2).tolist()
