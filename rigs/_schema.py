@@ -195,7 +195,8 @@ def parse_rig(
     """
     check_header(data, source)
     problems = schema_problems(data) + _finite_problems(data, [])
-    if data.get("version") == 1 and (data.get("interpolation") or {}).get("kind") == "linear":
+    interp = data.get("interpolation")
+    if data.get("version") == 1 and isinstance(interp, Mapping) and interp.get("kind") == "linear":
         problems.append('interpolation.kind "linear" is a version 2 rule: set "version": 2, or use "spherical-gaussian"')
     if problems:
         raise RigError(source, problems)
