@@ -196,6 +196,7 @@ def fit_summary_lines(summary: dict) -> list[str]:
                 continue
             fit = f"  (fit {r['fit_iou']:.3f})" if r.get("fit_iou") is not None else ""
             lines.append(f"  {r['key']:<{width}}  IoU {r['iou']:.3f}  accuracy {r['accuracy']:.4f}{fit}")
+    lines += [f"warning: {w}" for w in summary.get("warnings") or []]
     lines.append(f"rig: {summary['rig']}  report: {summary['report']}")
     return lines
 

@@ -28,7 +28,9 @@ def make_progress(quiet: bool = False, stream=None) -> Iterator[Progress | None]
     if not stream.isatty():
         def plain(ev: dict[str, Any]) -> None:
             pre = loo_prefix(ev)
-            if ev["event"] == "key":
+            if ev["event"] == "warning":
+                print(f"warning: {ev['message']}", file=stream, flush=True)
+            elif ev["event"] == "key":
                 warm = f", warm start from {ev['warm_start']}" if ev.get("warm_start") else ""
                 print(f"{pre}key {ev['index'] + 1}/{ev['of']} {ev['key']}{warm}", file=stream, flush=True)
             elif ev["event"] == "stage":
@@ -51,7 +53,9 @@ def make_progress(quiet: bool = False, stream=None) -> Iterator[Progress | None]
 
         def rich_cb(ev: dict[str, Any]) -> None:
             left_out = ev.get("loo")
-            if ev["event"] == "loo":
+            if ev["event"] == "warning":
+                bar.console.print(f"[yellow]warning[/yellow]: {ev['message']}", highlight=False)
+            elif ev["event"] == "loo":
                 tasks[("loo", ev["key"])] = bar.add_task(
                     f"leave-one-key-out {ev['index'] + 1}/{ev['of']}: without {ev['key']}", total=None, info="")
             elif ev["event"] == "loo_result":

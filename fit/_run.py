@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -37,13 +37,28 @@ from ._report import KeyReport, write_report
 from ._targets import check_target, read_target
 
 
-def prepare_keys(job: Job, mesh) -> tuple[list[KeySpec], dict[str, tuple[np.ndarray, np.ndarray]]]:
+BACK_FACING_WARN = 0.5
+"""A keyframe whose camera sees more than this fraction of the mesh's pixels from behind (``n · v < 0``) is warned
+about: the camera is most likely inside the mesh (a fit there reaches IoU 0.77-0.79 without a word)."""
+
+
+def back_facing_fraction(gb) -> float:
+    """The fraction of the mesh's pixels whose shading normal faces away from the camera (``n · v < 0``)."""
+    m = np.asarray(gb.mask, bool)
+    if not m.any():
+        return 0.0
+    d = np.sum(np.asarray(gb.normal)[m] * np.asarray(gb.view)[m], axis=-1)
+    return float(np.mean(d < 0.0))
+
+
+def prepare_keys(job: Job, mesh, warn: Callable[[str], None] | None = None
+                 ) -> tuple[list[KeySpec], dict[str, tuple[np.ndarray, np.ndarray]]]:
     """Read every target and check it against its camera's view of the mesh.
 
     **Returns:** the keys (keyframes that share a light grouped into one) and,
     per keyframe, ``(labels, care)``. Raises ``ShadingRigError`` for a target of
     the wrong size, a target with no painted pixel on the mesh, a mesh that
-    misses a camera.
+    misses a camera. ``warn`` is called with a line for a camera that sees the mesh mostly from behind.
     """
     per_frame: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for kf in job.keyframes:
@@ -56,6 +71,10 @@ def prepare_keys(job: Job, mesh) -> tuple[list[KeySpec], dict[str, tuple[np.ndar
                 "aim the camera's target at the mesh and move it back until the mesh fits"
             )
         care = check_target(labels, gb.mask, kf.target_path)
+        back = back_facing_fraction(gb)
+        if warn is not None and back > BACK_FACING_WARN:
+            warn(f"keyframe {kf.name}: {100 * back:.0f} % of the mesh's pixels face away from its camera: the camera "
+                 "is most likely inside the mesh; move it out (the fit runs, but what it fits is the inside)")
         per_frame[kf.name] = (np.where(care, labels, -1).astype(np.int8), care)
     keys = []
     for group in group_keyframes_by_light(job.keyframes):
@@ -121,7 +140,14 @@ def run_job(
     job = job_path if isinstance(job_path, Job) else load_job(job_path, overrides)
     out = check_output_folder(out_dir)
     mesh = load_mesh(job.mesh_path)
-    keys, per_frame = prepare_keys(job, mesh)
+    warnings: list[str] = []
+
+    def warn(msg: str) -> None:
+        warnings.append(msg)
+        if progress:
+            progress({"event": "warning", "message": msg})
+
+    keys, per_frame = prepare_keys(job, mesh, warn)
     init_rig = Rig.load(init) if isinstance(init, (str, os.PathLike)) else init
     settings = settings_from_job(job)
     threshold = job.fit_options.min_iou if min_iou is None else float(min_iou)
@@ -226,6 +252,7 @@ def run_job(
         "edits": len(rig.edits),
         "stability": stability,
         "loo": loo_rows,
+        "warnings": warnings,
         "seconds": round(time.perf_counter() - t_start, 3),
         "fit_seconds": round(fit_seconds, 3),
         "loo_seconds": round(loo_seconds, 3),

@@ -510,3 +510,23 @@ def test_three_keys_real_fit_end_to_end(three, tmp_path):
         assert s["plain"] == 0.0
         with Image.open(tmp_path / "out" / "report" / f"{s['a']}__{s['b']}_between.png") as im:
             assert im.format == "PNG" and im.size[0] > 7 * SIZE
+
+
+def test_a_camera_inside_the_mesh_is_warned_about(tmp_path, mesh, stub_fit):
+    """A camera inside the mesh sees only back faces; the fit ran silently to IoU 0.77-0.79 (issue 10)."""
+    c = np.asarray(mesh.centre, np.float64)
+    inside = Camera(position=tuple(c), target=tuple(c + [0.0, 0.0, -1.0]), fov=60.0, width=SIZE, height=SIZE)
+    gb = gbuffer(mesh, inside)
+    assert gb.mask.mean() > 0.9  # it sees the mesh everywhere: from inside
+    ft.write_labels_png(tmp_path / "k.png", np.where(gb.mask, 1, -1))
+    job = ft.write_job(tmp_path, [{"name": "k", "light": [float(x) for x in LIGHT], "target": "k.png"}], inside)
+    r = run("fit", job, "-o", tmp_path / "out", "--json")
+    summary = json.loads(r.stdout)
+    (w,) = summary["warnings"]
+    assert w.startswith("keyframe k: ") and "face away from its camera" in w and "inside the mesh" in w
+    r = run("fit", job, "-o", tmp_path / "out2")
+    assert "warning: keyframe k:" in r.stderr and "warning: keyframe k:" in r.stdout
+
+
+def test_a_camera_outside_gives_no_warning(loop):
+    assert json.loads(loop["result"].stdout)["warnings"] == []
