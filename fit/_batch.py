@@ -114,7 +114,10 @@ def read_manifest(path: str | os.PathLike[str]) -> list[BatchEntry]:
     problems: list[str] = []
     try:
         whole = json.loads(text)
-    except json.JSONDecodeError:
+    except (RecursionError, ValueError) as e:
+        if not isinstance(e, json.JSONDecodeError):
+            raise ShadingRigError(f"{p}: not a manifest shadingrig reads ({type(e).__name__}: nested too deep "
+                                  "or a number too long)") from None
         whole = None
         for n, line in enumerate(text.splitlines(), start=1):
             s = line.strip()
@@ -122,7 +125,10 @@ def read_manifest(path: str | os.PathLike[str]) -> list[BatchEntry]:
                 continue
             try:
                 items.append((f"line {n}", json.loads(s)))
-            except json.JSONDecodeError as e:
+            except (RecursionError, ValueError) as e:
+                if not isinstance(e, json.JSONDecodeError):
+                    problems.append(f"line {n}: nested too deep or a number too long")
+                    continue
                 problems.append(f"line {n}: not valid JSON ({e.msg} at column {e.colno}): "
                                 "give a JSON list of jobs, or one job (a path or an object) per line")
     else:

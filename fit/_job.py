@@ -40,6 +40,7 @@ from jaxtyping import Float
 
 from ..render._camera import Camera
 from ..rigs._atomic import write_text_atomic
+from ..rigs._jsonfile import read_json
 from ..rigs._errors import ProblemsError, ShadingRigError, why_not_a_file
 from ..rigs._lights import normalize_light
 from ..rigs._rig import KEY_PARAMS, Toon
@@ -366,16 +367,7 @@ def _toon_from_dict(t: Mapping[str, Any]) -> Toon:
 
 
 def _read_json(path: Path) -> Any:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ShadingRigError(f"{path}: no such job file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ShadingRigError(f"{path}: cannot read the job file ({e})") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ShadingRigError(f"{path}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    return read_json(path, "job")
 
 
 def load_job(

@@ -48,7 +48,7 @@ def _vec3(value: Any, where: str) -> tuple[float, float, float]:
         raise ShadingRigError(f"{where} must be three numbers [x, y, z], got {value!r}")
     try:
         v = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ShadingRigError(f"{where} must be three numbers [x, y, z], got {value!r}") from None
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise ShadingRigError(f"{where} must be three finite numbers [x, y, z], got {value!r}")
@@ -69,7 +69,10 @@ def _size(value: Any, where: str) -> int:
 def _positive(value: Any, where: str, upper: float = math.inf) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ShadingRigError(f"{where} must be a number, got {value!r}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:
+        v = math.inf
     if not (math.isfinite(v) and 0 < v < upper):
         bound = f"in (0, {upper:g})" if math.isfinite(upper) else "positive and finite"
         raise ShadingRigError(f"{where} must be {bound}, got {value!r}")

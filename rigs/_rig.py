@@ -21,7 +21,6 @@ from typing import Any, Literal
 import numpy as np
 
 from ._atomic import write_text_atomic
-from ._errors import RigError, ShadingRigError
 from ._lights import UP_AXES
 
 FORMAT = "shadingrig.rig"
@@ -287,32 +286,11 @@ class Rig:
     @staticmethod
     def load(path: str | os.PathLike[str], *, bounds: Any = None) -> "Rig":
         """Read and validate a rig file (``.json``); the mesh path is made absolute."""
+        from ._jsonfile import read_json
         from ._limits import RIG_FILE_MAX
 
         path = Path(path)
-        try:
-            size = path.stat().st_size
-        except FileNotFoundError:
-            raise ShadingRigError(f"{path}: no such rig file") from None
-        except OSError as e:
-            raise ShadingRigError(f"{path}: cannot read the rig file ({e.strerror or e})") from None
-        if path.is_dir():
-            raise ShadingRigError(f"{path}: is a folder, not a rig file: give the rig's .json file")
-        if size > RIG_FILE_MAX:
-            raise ShadingRigError(f"{path}: {size / 2**20:.0f} MiB, more than the {RIG_FILE_MAX // 2**20} MiB a rig file may be")
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ShadingRigError(f"{path}: no such rig file") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise ShadingRigError(f"{path}: cannot read the rig file ({e})") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise ShadingRigError(f"{path}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
-        except (RecursionError, ValueError) as e:  # nesting past Python's stack; an integer of > 4300 digits
-            raise ShadingRigError(f"{path}: not a JSON file shadingrig reads ({type(e).__name__}: nested too deep "
-                                  "or a number too long)") from None
+        data = read_json(path, "rig", RIG_FILE_MAX)
         return Rig.from_dict(data, base_dir=path.parent.resolve(), bounds=bounds, source=str(path))
 
 

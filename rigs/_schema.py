@@ -13,7 +13,6 @@ import os
 from collections.abc import Mapping
 from functools import lru_cache
 from importlib.resources import files
-from pathlib import Path
 from typing import Any
 
 import jsonschema
@@ -351,14 +350,3 @@ def validate_rig(rig: Rig, source: str = "") -> None:
     problems = schema_problems(d) + _finite_problems(d, []) + model_problems(rig)
     if problems:
         raise RigError(source, problems)
-
-
-def load_rig_json(path: str | os.PathLike[str]) -> Any:
-    """Parse a JSON file, with a one-line error naming the file on failure."""
-    p = Path(path)
-    try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ShadingRigError(f"{p}: no such file") from None
-    except json.JSONDecodeError as e:
-        raise ShadingRigError(f"{p}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None

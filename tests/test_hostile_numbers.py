@@ -222,3 +222,22 @@ def test_output_folders_that_cannot_be_made_are_refused_before_any_work(tmp_path
     r = cli.run(*args, "-o", out)
     msg = cli.assert_user_error(r, str(out))
     assert "is a file" in msg
+
+
+@pytest.mark.parametrize("case", ["deep", "long_int", "huge_int_camera", "huge_int_fov"])
+def test_odd_job_files_are_one_line_refusals(tmp_path, case):
+    cam = json.loads(CAMERA.read_text())
+    job = {"mesh": str(RIG.parent / "meshes" / "spot.obj"), "camera": cam, "keyframes": [{"name": "k", "light": [0, 1, 0]}]}
+    text, fragment = {
+        "deep": ("[" * 100_000 + "]" * 100_000, "nested too deep or a number too long"),
+        "long_int": (json.dumps(job).replace('"light": [0, 1, 0]', '"light": [' + "9" * 5001 + ", 1, 0]"),
+                     "nested too deep or a number too long"),
+        "huge_int_camera": (json.dumps({**job, "camera": {**cam, "position": [10**400, 0, 0]}}), "camera.position"),
+        "huge_int_fov": (json.dumps({**job, "camera": {**cam, "fov": 10**400}}), "camera.fov"),
+    }[case]
+    path = tmp_path / "job.json"
+    path.write_text(text)
+    cli.assert_user_error(cli.run("paintover", path, "-o", tmp_path / "out"), str(path), fragment)
+    manifest = tmp_path / "m.json"
+    manifest.write_text("[" * 100_000 + "]" * 100_000)
+    cli.assert_user_error(cli.run("batch", manifest, "-o", tmp_path / "b"), str(manifest), "nested too deep")
