@@ -19,6 +19,7 @@ import importlib.util
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from shadingrig.rigs import Rig, validate_rig
@@ -170,3 +171,22 @@ def test_usd_and_blender_give_the_names_back(tmp_path, pair):
     assert data["name"] == hostile.name and [e["name"] for e in data["edits"]] == [e.name for e in hostile.edits]
     addon = next(p for p in written if p.suffix == ".py")
     assert addon.read_text() == addon_source()  # the add-on is the same file for every rig: names are data
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_cycles_compiles_and_plays_the_osl_of_a_hostile_rig(tmp_path, spot):
+    """The shader of a rig named with every hostile text compiles in Cycles' OSL compiler and renders the model."""
+    from shadingrig.render import Camera, gbuffer
+
+    osl_tests = _load("test_export_osl")
+    osl_tests.bpy_python()
+    base = osl_tests.make_rig(spot.centre, spot.diagonal, seed=3, n_edits=3)
+    rig = renamed(base, HOSTILE[0], [HOSTILE[2], HOSTILE[3], HOSTILE[4]])
+    osl = export_rig(rig, "osl", tmp_path / "osl")[0]
+    cam = Camera.framing(spot, 64, 64, direction=(0.6, 0.3, 1.0))
+    light = list(rig.edits[0].keys[0].light)
+    osl_tests._render_cycles(tmp_path, spot, cam, [{"osl": str(osl), "oso": str(osl.with_suffix(".oso")), "renders": [
+        {"inputs": {"light_dir": light}, "output": "tf", "out": str(tmp_path / "h.exr")}]}])
+    agree, _, _ = osl_tests._compare(rig, gbuffer(spot, cam), cam, np.load(tmp_path / "h.exr.npy"), light=light)
+    assert agree >= osl_tests.AGREEMENT, agree

@@ -4,7 +4,7 @@ Each example takes a valid file (the bundled rig, a job) and replaces, deletes o
 inserts one value at a random JSON path with a random JSON value (huge and tiny
 numbers, NaN, long integers, strings with control characters, nested lists and
 objects). The readers must accept it or refuse it with a ``ShadingRigError``.
-The target reader gets random bytes and damaged PNGs.
+The target reader gets random bytes and damaged PNGs; the exporters (OSL, Maya, USD) random names.
 
 CI runs a fixed number of derandomised examples (``SHADINGRIG_FUZZ_EXAMPLES``,
 default 200 per reader) so a run is reproducible; set it higher for a longer
@@ -181,6 +181,42 @@ def test_target_reader_raises_only_its_own_error(tmp_path):
         p = tmp_path / "t.png"
         p.write_bytes(blob)
         tally(read_target, p, 16, 16, tones)
+
+    one()
+    print(tally.report())
+    assert not tally.foreign, tally.foreign
+
+
+def test_exporters_raise_only_their_own_error_on_any_names(tmp_path):
+    """Random names (any text) for a rig and its edits: export to OSL, Maya and USD succeeds or is refused by
+    name, and what is written compiles (the Maya script) and reads back (USD)."""
+    pytest.importorskip("pxr", reason="usd-core is a test dependency: run tests/run.sh")
+    from shadingrig.rigs.export import export_rig
+    from shadingrig.rigs.export._usd import read_usd_rig
+
+    base = Rig.load(RIG)
+    tally = Tally("exporters")
+    n = [0]
+
+    printable = st.text(st.characters(blacklist_categories=("Cs", "Cc")), min_size=1, max_size=300)
+    names_ = st.one_of(printable, printable, st.text(max_size=300))  # mostly names a rig may hold, some it may not
+
+    @settings(max_examples=max(20, EXAMPLES // 4), derandomize=True, deadline=None, database=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+    @given(st.one_of(st.none(), names_), st.lists(names_, min_size=len(base.edits), max_size=len(base.edits), unique=True))
+    def one(name, names):
+        rig = base.replace(name=name, edits=tuple(e.replace(name=x) for e, x in zip(base.edits, names)))
+        n[0] += 1
+        out = tmp_path / f"e{n[0]}"
+        for to in ("osl", "maya", "usd"):
+            written = tally(export_rig, rig, to, out / to)
+            if written is None:
+                continue
+            if to == "maya":
+                compile(written[0].read_text(), str(written[0]), "exec")
+            if to == "usd":
+                back = read_usd_rig(written[0])
+                assert [e.name for e in back.edits] == list(names) and back.name == name
 
     one()
     print(tally.report())
