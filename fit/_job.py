@@ -484,10 +484,7 @@ def _build_job(data: Mapping[str, Any], path: Path, require_targets: bool) -> Jo
 
         light: np.ndarray | None
         try:
-            light = normalize_light(kf["light"], up, where=f"{where}.light")
-            raw = kf["light"]
-            if isinstance(raw, list) and abs(float(np.linalg.norm(np.asarray(raw, float))) - 1.0) < 1e-12:
-                light = np.asarray(raw, dtype=np.float64)  # already unit: kept bit for bit, so files round-trip
+            light = normalize_light(kf["light"], up, where=f"{where}.light")  # a unit vector is kept bit for bit
         except ShadingRigError as e:
             light = None
             problems.append(str(e))

@@ -241,3 +241,27 @@ def test_odd_job_files_are_one_line_refusals(tmp_path, case):
     manifest = tmp_path / "m.json"
     manifest.write_text("[" * 100_000 + "]" * 100_000)
     cli.assert_user_error(cli.run("batch", manifest, "-o", tmp_path / "b"), str(manifest), "nested too deep")
+
+
+def test_a_read_only_output_folder_is_refused_before_any_work(tmp_path, monkeypatch):
+    """As root (where these tests run) no folder is read-only, so the permission is what the check is told."""
+    import os as os_module
+
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    real = os_module.access
+    monkeypatch.setattr(os_module, "access", lambda p, mode: False if Path(p) == locked else real(p, mode))
+    r = cli.run("export", RIG, "--to", "osl", "-o", locked / "out")
+    cli.assert_user_error(r, str(locked / "out"), f"{locked} is not writable")
+    r = cli.run("render", RIG, "-o", locked / "look.png", "--camera", CAMERA, "--size", "32x32", "--light", cli.LIGHT)
+    cli.assert_user_error(r, "is not writable")
+
+
+def test_a_job_light_of_1e300_is_a_direction(tmp_path):
+    """It ran the whole solve, then failed with "light has zero length" and no JSON path."""
+    from shadingrig.fit._job import job_from_dict
+
+    job = job_from_dict({"mesh": str(RIG.parent / "meshes" / "spot.obj"), "camera": json.loads(CAMERA.read_text()),
+                         "keyframes": [{"name": "k", "light": [-0.81, 1e300, -0.35]}]}, tmp_path, require_targets=False)
+    L = np.asarray(job.keyframes[0].light)
+    assert np.all(np.isfinite(L)) and np.allclose(L, [0.0, 1.0, 0.0], atol=1e-12)
