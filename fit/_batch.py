@@ -46,6 +46,7 @@ from typing import Any
 from shadingrig import __version__
 
 from ..rigs._atomic import check_output_folder, write_text_atomic
+from ..rigs._jsonfile import ODD_JSON
 from ..rigs._errors import ShadingRigError
 from ._worker import limit_threads_in_process, threads_limited, worker_env
 
@@ -116,8 +117,7 @@ def read_manifest(path: str | os.PathLike[str]) -> list[BatchEntry]:
         whole = json.loads(text)
     except (RecursionError, ValueError) as e:
         if not isinstance(e, json.JSONDecodeError):
-            raise ShadingRigError(f"{p}: not a manifest shadingrig reads ({type(e).__name__}: nested too deep "
-                                  "or a number too long)") from None
+            raise ShadingRigError(f"{p}: not a manifest shadingrig reads ({type(e).__name__}: {ODD_JSON})") from None
         whole = None
         for n, line in enumerate(text.splitlines(), start=1):
             s = line.strip()
@@ -127,7 +127,7 @@ def read_manifest(path: str | os.PathLike[str]) -> list[BatchEntry]:
                 items.append((f"line {n}", json.loads(s)))
             except (RecursionError, ValueError) as e:
                 if not isinstance(e, json.JSONDecodeError):
-                    problems.append(f"line {n}: nested too deep or a number too long")
+                    problems.append(f"line {n}: {ODD_JSON}")
                     continue
                 problems.append(f"line {n}: not valid JSON ({e.msg} at column {e.colno}): "
                                 "give a JSON list of jobs, or one job (a path or an object) per line")

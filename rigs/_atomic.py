@@ -6,6 +6,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from ._errors import ShadingRigError
+
 
 def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
     """Write ``data`` to ``path`` so that readers see the old file or the new one, never half.
@@ -46,8 +48,6 @@ def _first_existing(path: Path) -> Path:
 
 
 def _writable_folder(folder: Path, what: str, shown: Path) -> None:
-    from ._errors import ShadingRigError
-
     base = _first_existing(folder)
     if not base.is_dir():
         raise ShadingRigError(f"{what} {shown}: cannot be written, {base} is a file: choose a place that is not under a file")
@@ -58,8 +58,6 @@ def _writable_folder(folder: Path, what: str, shown: Path) -> None:
 def check_output_file(path: str | os.PathLike[str], what: str = "-o") -> Path:
     """Refuse, before any work, an output file that cannot be written: a folder there, a file where its
     folder would be, a folder that is not writable. ``what`` names the option in the message."""
-    from ._errors import ShadingRigError
-
     p = Path(path)
     if p.is_dir():
         raise ShadingRigError(f"{what} {p} is a folder: give the file to write, e.g. {p / 'out.png'}")
@@ -70,8 +68,6 @@ def check_output_file(path: str | os.PathLike[str], what: str = "-o") -> Path:
 def check_output_folder(path: str | os.PathLike[str], what: str = "-o") -> Path:
     """Refuse, before any work, an output folder that cannot be made or written: a file there, under a
     file, not writable."""
-    from ._errors import ShadingRigError
-
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise ShadingRigError(f"{what} {p} is a file: give a folder (it is created if missing)")

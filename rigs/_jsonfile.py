@@ -10,6 +10,11 @@ from typing import Any
 from ._errors import ShadingRigError, why_not_a_file
 
 
+ODD_JSON = "nested too deep or a number too long"
+"""Why ``json.loads`` raised something other than ``JSONDecodeError`` (``RecursionError``, or ``ValueError`` for
+an integer of more than 4300 digits)."""
+
+
 def read_json_text(path: str | os.PathLike[str], what: str, max_bytes: int | None = None) -> str:
     """The text of the ``what`` file at ``path`` (UTF-8), refusing a missing file, a folder, a link loop,
     one larger than ``max_bytes`` (before reading it) and undecodable bytes."""
@@ -18,8 +23,9 @@ def read_json_text(path: str | os.PathLike[str], what: str, max_bytes: int | Non
         why = why_not_a_file(p, f"a {what} file")
         raise ShadingRigError(f"{p}: no such {what} file" if why == "does not exist" else f"{p}: {why}: give the {what}'s .json file")
     try:
-        if max_bytes is not None and p.stat().st_size > max_bytes:
-            raise ShadingRigError(f"{p}: {p.stat().st_size / 2**20:.0f} MiB, more than the {max_bytes // 2**20} MiB a {what} file may be")
+        size = p.stat().st_size
+        if max_bytes is not None and size > max_bytes:
+            raise ShadingRigError(f"{p}: {size / 2**20:.0f} MiB, more than the {max_bytes // 2**20} MiB a {what} file may be")
         return p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         raise ShadingRigError(f"{p}: cannot read the {what} file ({e})") from None
@@ -32,8 +38,7 @@ def parse_json(text: str, source: str) -> Any:
     except json.JSONDecodeError as e:
         raise ShadingRigError(f"{source}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
     except (RecursionError, ValueError) as e:  # nesting past Python's stack; an integer of > 4300 digits
-        raise ShadingRigError(f"{source}: not a JSON file shadingrig reads ({type(e).__name__}: nested too deep "
-                              "or a number too long)") from None
+        raise ShadingRigError(f"{source}: not a JSON file shadingrig reads ({type(e).__name__}: {ODD_JSON})") from None
 
 
 def read_json(path: str | os.PathLike[str], what: str, max_bytes: int | None = None) -> Any:
