@@ -7,6 +7,7 @@ so every annotated shape and dtype is checked while the tests run.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -27,6 +28,7 @@ def missing(why: str) -> None:
 
 
 MESHES = Path(__file__).resolve().parent.parent / "examples" / "meshes"
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # for tests/_support.py
 
 
 @pytest.fixture(params=["mitsuba", "embree"])

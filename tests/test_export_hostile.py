@@ -15,12 +15,12 @@ as data only (JSON, Python ``repr``, USD's own API) and puts only
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _support import load_test_module
 
 from shadingrig.rigs import Rig, validate_rig
 from shadingrig.rigs._errors import RigError
@@ -28,14 +28,7 @@ from shadingrig.rigs.export import IDENTIFIER_MAX, export_rig, rig_name, safe_id
 from shadingrig.rigs.export._blender import addon_source
 
 
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(f"_shadingrig_{name}", Path(__file__).with_name(f"{name}.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-maya_tests = _load("test_export_maya")
+maya_tests = load_test_module("test_export_maya")
 SPOT = Path(__file__).resolve().parent.parent / "examples" / "meshes" / "spot.obj"
 
 HOSTILE = [
@@ -179,7 +172,7 @@ def test_cycles_compiles_and_plays_the_osl_of_a_hostile_rig(tmp_path, spot):
     """The shader of a rig named with every hostile text compiles in Cycles' OSL compiler and renders the model."""
     from shadingrig.render import Camera, gbuffer
 
-    osl_tests = _load("test_export_osl")
+    osl_tests = load_test_module("test_export_osl")
     osl_tests.bpy_python()
     base = osl_tests.make_rig(spot.centre, spot.diagonal, seed=3, n_edits=3)
     rig = renamed(base, HOSTILE[0], [HOSTILE[2], HOSTILE[3], HOSTILE[4]])

@@ -9,7 +9,6 @@ face) writes a rig with its ``fit`` block and a report with embedded images, and
 from __future__ import annotations
 
 import base64
-import importlib.util
 import io
 import json
 import re
@@ -19,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _support import load_test_module
 from PIL import Image, ImageDraw
 from typer.testing import CliRunner
 
@@ -31,15 +31,7 @@ from shadingrig.rigs import Rig
 pytestmark = pytest.mark.xdist_group("fit_cli")  # module fixtures: one worker runs this file
 
 
-def _load_fit_tests():
-    """The bad-input cases and helpers of test_fit.py, so the library and the CLI are tested on the same inputs."""
-    spec = importlib.util.spec_from_file_location("_shadingrig_test_fit", Path(__file__).with_name("test_fit.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-ft = _load_fit_tests()
+ft = load_test_module("test_fit")
 MESH_PATH, LIGHT, SIZE = ft.MESH_PATH, ft.LIGHT, ft.SIZE
 
 runner = CliRunner()

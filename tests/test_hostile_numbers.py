@@ -7,25 +7,18 @@ loads can be saved, rendered and exported. Through the real command line.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _support import load_test_module
 
 from shadingrig.examples import example_path
 from shadingrig.rigs import Rig
 
 
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(f"_shadingrig_{name}", Path(__file__).with_name(f"{name}.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-cli = _load("test_cli")
+cli = load_test_module("test_cli")
 RIG, CAMERA = example_path("spot_rig.json"), example_path("spot_camera.json")
 
 
