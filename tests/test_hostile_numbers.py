@@ -258,3 +258,14 @@ def test_a_job_light_of_1e300_is_a_direction(tmp_path):
                          "keyframes": [{"name": "k", "light": [-0.81, 1e300, -0.35]}]}, tmp_path, require_targets=False)
     L = np.asarray(job.keyframes[0].light)
     assert np.all(np.isfinite(L)) and np.allclose(L, [0.0, 1.0, 0.0], atol=1e-12)
+
+
+def test_the_rig_schema_states_the_limits_of_rigs_limits():
+    from shadingrig.rigs import rig_schema
+    from shadingrig.rigs._limits import COORD_MAX, EDITS_MAX, KEYS_MAX, NAME_MAX
+
+    s = rig_schema()
+    assert s["$defs"]["vec3"]["items"]["maximum"] == COORD_MAX == -s["$defs"]["vec3"]["items"]["minimum"]
+    assert s["properties"]["edits"]["maxItems"] == EDITS_MAX
+    assert s["$defs"]["edit"]["properties"]["keys"]["maxItems"] == KEYS_MAX
+    assert s["$defs"]["name"]["maxLength"] == NAME_MAX
