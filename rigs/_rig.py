@@ -30,6 +30,13 @@ SUPPORTED_VERSIONS = (1, 2)
 spherical-Gaussian blend and play as before (saved again, they are written as version 2 files
 whose ``interpolation`` says ``"spherical-gaussian"``)."""
 
+UNITS: dict[str, float] = {"mm": 0.001, "cm": 0.01, "dm": 0.1, "m": 1.0, "km": 1000.0, "in": 0.0254, "ft": 0.3048}
+"""The rig's optional ``units`` (what one mesh unit is) → metres per unit, for the exporters (USD's
+``metersPerUnit``, Blender's unit scale). A rig without ``units`` is in ``DEFAULT_UNITS``."""
+
+DEFAULT_UNITS = "m"
+"""The units of a rig that names none: metres, as Blender's OBJ importer and most DCCs read a unitless OBJ."""
+
 INTERPOLATIONS: tuple[str, ...] = ("linear", "spherical-gaussian")
 """The key-blend rules of MODEL.md: ``"linear"`` (version 2's default), ``"spherical-gaussian"`` (version 1's)."""
 
@@ -116,13 +123,18 @@ class Key:
 
 @dataclass(frozen=True)
 class Edit:
-    """One edit locator: a name, a projection, an optional pivot and its keys."""
+    """One edit locator: a name, a projection, an optional pivot and its keys.
+
+    ``locked``: a refit with this rig as ``--init`` keeps the edit's values. ``locked_stated``: the rig file
+    said ``"locked"`` explicitly (also ``false``), so saving writes it back; it does not take part in ``==``.
+    """
 
     name: str
     keys: tuple[Key, ...]
     projection: Projection = "pivot"
     pivot: Vec3 | None = None
     locked: bool = False
+    locked_stated: bool = field(default=False, compare=False, repr=False)
 
     def replace(self, **changes: Any) -> "Edit":
         return dataclasses.replace(self, **changes)
@@ -135,8 +147,8 @@ class Edit:
         d: dict[str, Any] = {"name": self.name, "projection": self.projection}
         if self.pivot is not None:
             d["pivot"] = list(self.pivot)
-        if self.locked:
-            d["locked"] = True
+        if self.locked or self.locked_stated:
+            d["locked"] = bool(self.locked)
         d["keys"] = [k.to_dict() for k in self.keys]
         return d
 
@@ -190,6 +202,7 @@ class Rig:
     interpolation: Literal["linear", "spherical-gaussian"] = "linear"
     name: str | None = None
     fit: Mapping[str, Any] | None = None
+    units: str | None = None
 
     # ------------------------------------------------------------------ basics
     def replace(self, **changes: Any) -> "Rig":
@@ -198,6 +211,11 @@ class Rig:
     @property
     def up_axis(self) -> Vec3:
         return UP_AXES[self.up]
+
+    @property
+    def meters_per_unit(self) -> float:
+        """Metres per mesh unit: ``UNITS[units]``, ``DEFAULT_UNITS`` (1 m) for a rig that names none."""
+        return UNITS[self.units or DEFAULT_UNITS]
 
     def edit(self, name: str) -> Edit:
         for e in self.edits:
@@ -220,6 +238,8 @@ class Rig:
         d: dict[str, Any] = {"format": FORMAT, "version": VERSION}
         if self.name is not None:
             d["name"] = self.name
+        if self.units is not None:
+            d["units"] = self.units
         d.update(
             {
                 "mesh": mesh,

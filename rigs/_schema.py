@@ -257,6 +257,7 @@ def parse_rig(
                 projection=e.get("projection", "pivot"),
                 pivot=_vec3(e["pivot"]) if "pivot" in e else None,
                 locked=bool(e.get("locked", False)),
+                locked_stated="locked" in e,
             )
         )
     if light_problems:
@@ -273,6 +274,7 @@ def parse_rig(
         drive=drive,
         name=data.get("name"),
         fit=data.get("fit"),
+        units=data.get("units"),
     )
     problems = model_problems(rig, diagonal=diag)
     if problems:

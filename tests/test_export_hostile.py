@@ -153,7 +153,7 @@ def test_usd_and_blender_give_the_names_back(tmp_path, pair):
     from shadingrig.rigs.export._usd import read_usd_rig
 
     hostile, _ = pair
-    (usda,) = export_rig(hostile, "usd", tmp_path / "usd")
+    usda = export_rig(hostile, "usd", tmp_path / "usd")[0]  # the .usda, then its OSL shader
     back = read_usd_rig(usda)
     assert back.name == hostile.name and [e.name for e in back.edits] == [e.name for e in hostile.edits]
     assert len(usda.stem) <= IDENTIFIER_MAX

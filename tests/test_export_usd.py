@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pytest
 
-pxr = pytest.importorskip("pxr", reason="usd-core is needed for the USD exporter (pip install 'shadingrig[usd]')")
-from pxr import Usd, UsdGeom  # noqa: E402
+from conftest import missing  # noqa: E402
+
+try:
+    import pxr
+    from pxr import Usd, UsdGeom
+except ImportError:  # pragma: no cover - usd-core is a test dependency
+    missing("usd-core is needed for the USD exporter: run tests/run.sh (pip install 'shadingrig[usd]')")
 
 from shadingrig.rigs import Edit, Key, Rig, Toon, edit_at_frame, kappa_for_keys, validate_rig  # noqa: E402
 from shadingrig.rigs.export import export_rig  # noqa: E402
@@ -78,6 +84,45 @@ def make_rig(mesh, drive: str, seed: int = 0, up: str = "Y", interpolation: str 
     return rig
 
 
+def validation_errors(path: Path) -> list[str]:
+    """Every error usd-core's validators find on the layer at ``path``: all validators of the
+    ``UsdValidation`` registry, and ``UsdUtils.ComplianceChecker`` where this usd-core has it (26.11 has not).
+
+    One error is the environment's, not the layer's: usd-core ships no OSL parser for Sdr, so an OSL
+    ``sourceAsset`` shader is ``MissingSourceTypeInRegistry`` wherever ``"osl"`` is not a registered
+    source type (renderers that read OSL, RenderMan, Karma, Arnold, register it). It is left out
+    only there, and only for the rig's own OSL shader.
+    """
+    from pxr import Sdr, UsdUtils, UsdValidation
+
+    stage = Usd.Stage.Open(str(path))
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    assert len(validators) >= 25, "usd-core's validator plug-ins did not load"
+    has_osl = "osl" in Sdr.Registry().GetAllShaderNodeSourceTypes()
+    out = []
+    for e in UsdValidation.ValidationContext(validators).Validate(stage):
+        if e.GetType() != UsdValidation.ValidationErrorType.Error:
+            continue
+        if (not has_osl and e.GetName() == "MissingSourceTypeInRegistry" and "sourceType 'osl'" in e.GetMessage()
+                and e.GetMessage().endswith("/Looks/Toon/ShadingRig> not found in sdrRegistry.")):
+            continue
+        out.append(f"{e.GetName()}: {e.GetMessage()}")
+    if hasattr(UsdUtils, "ComplianceChecker"):  # pragma: no cover - removed from usd-core before 26.11
+        checker = UsdUtils.ComplianceChecker()
+        checker.CheckCompliance(str(path))
+        out += [str(x) for x in checker.GetErrors()]
+    return out
+
+
+def export_checked(rig: Rig, out_dir: Path) -> Path:
+    """``export_rig(rig, "usd", out_dir)``: the layer (and the OSL shader beside it), validated without errors."""
+    written = export_rig(rig, "usd", out_dir)
+    assert [p.suffix for p in written] == [".usda", ".osl"] and all(p.parent == Path(out_dir) for p in written)
+    errors = validation_errors(written[0])
+    assert not errors, errors
+    return written[0]
+
+
 def _close(a, b, path="") -> None:
     """Nested equality of to_dict() values, floats to 1e-12 relative."""
     if isinstance(a, dict):
@@ -100,7 +145,7 @@ def test_usd_round_trip_evaluates_identically(tmp_path, spot, drive, interpolati
     from shadingrig.render import shading_field
 
     rig = make_rig(spot, drive, interpolation=interpolation)
-    (path,) = export_rig(rig, "usd", tmp_path / "out")
+    path = export_checked(rig, tmp_path / "out")
     assert path.name == "spot_rig.usda"
     back = read_usd_rig(path)
     _close(rig.to_dict(), back.to_dict())
@@ -124,7 +169,7 @@ def test_usd_round_trip_evaluates_identically(tmp_path, spot, drive, interpolati
 @pytest.mark.parametrize("drive", ["light", "frame"])
 def test_usd_stage_layout(tmp_path, spot, drive):
     rig = make_rig(spot, drive, up="Z")
-    (path,) = export_rig(rig, "usd", tmp_path)
+    path = export_checked(rig, tmp_path)
     stage = Usd.Stage.Open(str(path))
     assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
     root = stage.GetDefaultPrim()
@@ -136,7 +181,7 @@ def test_usd_stage_layout(tmp_path, spot, drive):
     assert root.GetAttribute("shadingRig:interpolation").Get() == "linear"
     assert root.GetAttribute("shadingRig:version").Get() == 2
     assert not root.HasAttribute("shadingRig:kappa")  # κ belongs to the spherical-Gaussian blend only
-    sg = Usd.Stage.Open(str(export_rig(make_rig(spot, drive, interpolation="spherical-gaussian"), "usd", tmp_path / "sg")[0]))
+    sg = Usd.Stage.Open(str(export_checked(make_rig(spot, drive, interpolation="spherical-gaussian"), tmp_path / "sg")))
     sg_root = sg.GetDefaultPrim()
     assert sg_root.GetAttribute("shadingRig:interpolation").Get() == "spherical-gaussian"
     assert sg_root.GetAttribute("shadingRig:kappa").Get() == kappa_for_keys(np.asarray(LIGHTS))
@@ -179,7 +224,7 @@ def test_usd_stage_layout(tmp_path, spot, drive):
 def test_usd_from_the_version_1_exporter_reads_as_spherical_gaussian(tmp_path, spot):
     """A stage written before MODEL.md version 2 (version 1, no interpolation attribute) plays its κ blend."""
     rig = make_rig(spot, "light", interpolation="spherical-gaussian")
-    (path,) = export_rig(rig, "usd", tmp_path)
+    path = export_checked(rig, tmp_path)
     stage = Usd.Stage.Open(str(path))
     root = stage.GetDefaultPrim()
     root.RemoveProperty("shadingRig:interpolation")
@@ -215,7 +260,7 @@ def test_usd_linear_rig_with_keys_too_far_apart_is_refused(tmp_path, spot):
     e0 = rig.edits[0]
     wide = (unit([1.0, 0.0, 0.0]), unit([-1.0, 0.0, 0.0]))  # opposite: no mean direction to blend about
     e0 = e0.replace(keys=tuple(k.replace(light=L) for k, L in zip(e0.keys, wide)))
-    (path,) = export_rig(rig.replace(edits=(e0,)), "usd", tmp_path)  # fine under the spherical-Gaussian blend
+    path = export_checked(rig.replace(edits=(e0,)), tmp_path)  # fine under the spherical-Gaussian blend
     assert read_usd_rig(path).interpolation == "spherical-gaussian"
     stage = Usd.Stage.Open(str(path))
     stage.GetDefaultPrim().GetAttribute("shadingRig:interpolation").Set("linear")
@@ -229,7 +274,7 @@ def test_usd_without_mesh_and_errors(tmp_path):
         edits=(Edit("e", (Key(light=(0.0, 1.0, 0.0), position=(0.0, 0.0, 2.0)),)),),
         pivot=(0.0, 0.0, 0.0),
     )
-    (path,) = export_rig(rig, "usd", tmp_path)
+    path = export_checked(rig, tmp_path)
     assert path.name == "rig.usda"
     stage = Usd.Stage.Open(str(path))
     assert not stage.GetPrimAtPath("/rig/Mesh")
@@ -244,3 +289,175 @@ def test_usd_without_mesh_and_errors(tmp_path):
     with pytest.raises(Exception, match="not a Shading Rig stage"):
         read_usd_rig(other)
     assert math.isfinite(rig.kappa)
+
+
+# ------------------------------------------------------------ clean pipeline files (issue 11)
+def fitted_rig(spot, units: str | None = "cm", job: str = "/somewhere/paint/job.json") -> Rig:
+    """A rig as the fitter writes it: every key number a float32 value, a fit record naming its job by
+    absolute path, units named."""
+    rig = make_rig(spot, "light")
+    f32 = lambda x: float(np.float32(x))  # noqa: E731
+    edits = tuple(
+        e.replace(keys=tuple(
+            k.replace(position=tuple(f32(c) for c in k.position), gain=f32(k.gain), size=f32(k.size),
+                      rotation=f32(k.rotation), sharpness=f32(1e-6 - 8.76e-12), radius=f32(k.radius))
+            for k in e.keys))
+        for e in rig.edits
+    )
+    return rig.replace(edits=edits, units=units, fit={"job": job, "keys": [{"iou": f32(0.9378)}]})
+
+
+def _every_value(stage):
+    """(attribute, value) for every authored value on the stage: defaults and every time sample."""
+    for prim in stage.Traverse(Usd.TraverseInstanceProxies()):
+        for a in prim.GetAttributes():
+            if a.HasAuthoredValue():
+                yield a, a.Get()
+            for t in a.GetTimeSamples():
+                yield a, a.Get(t)
+
+
+def test_usd_units_kind_and_no_absolute_paths(tmp_path, spot):
+    rig = fitted_rig(spot, units="cm")
+    path = export_checked(rig, tmp_path / "deep" / "out")
+    stage = Usd.Stage.Open(str(path))
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 0.01 and stage.HasAuthoredMetadata("metersPerUnit")
+    root = stage.GetDefaultPrim()
+    assert Usd.ModelAPI(root).GetKind() == "component"
+    assert root.GetAttribute("shadingRig:units").Get() == "cm"
+    # no attribute holds an absolute path: assets and strings, the fit record's job included
+    seen = 0
+    for a, v in _every_value(stage):
+        for s in (v.path, ) if isinstance(v, pxr.Sdf.AssetPath) else (v,) if isinstance(v, str) else ():
+            seen += 1
+            assert not s.startswith("/") and str(tmp_path) not in s and '"/' not in s, (a.GetPath(), s)
+    assert seen > 5
+    assert "@/" not in path.read_text() and str(tmp_path) not in path.read_text() and '"/some' not in path.read_text()
+    back = read_usd_rig(path)
+    assert back.units == "cm" and back.fit["job"] == "/somewhere/paint/job.json"  # absolute again on reading
+    assert back.mesh_path == rig.mesh_path
+
+    # a rig naming no units: metres (the documented default), and none invented on reading back
+    plain = export_checked(make_rig(spot, "light"), tmp_path / "plain")
+    stage = Usd.Stage.Open(str(plain))
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0 and stage.HasAuthoredMetadata("metersPerUnit")
+    assert not stage.GetDefaultPrim().HasAttribute("shadingRig:units") and read_usd_rig(plain).units is None
+    inches = Usd.Stage.Open(str(export_checked(fitted_rig(spot, units="in"), tmp_path / "in")))
+    assert UsdGeom.GetStageMetersPerUnit(inches) == 0.0254
+
+
+def test_rig_units_field_loads_and_older_files_still_load(tmp_path, spot):
+    rig = make_rig(spot, "light")
+    assert rig.units is None and rig.meters_per_unit == 1.0 and "units" not in rig.to_dict()
+    f = tmp_path / "r.json"
+    rig.replace(units="mm").save(f)
+    back = Rig.load(f)
+    assert back.units == "mm" and back.meters_per_unit == 0.001
+    data = json.loads(f.read_text())
+    data.pop("units")
+    (tmp_path / "old.json").write_text(json.dumps(data))  # a rig file from before the field
+    assert Rig.load(tmp_path / "old.json").units is None
+    data["units"] = "furlong"
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    with pytest.raises(Exception, match="units"):
+        Rig.load(tmp_path / "bad.json")
+
+
+def test_usd_float32_noise_written_as_the_values_meant(tmp_path, spot):
+    from shadingrig.rigs.export._numbers import FLOAT32_NOISE
+
+    rig = fitted_rig(spot)
+    path = export_checked(rig, tmp_path)
+    text = path.read_text()
+    assert "e-7" not in text and "9.9999" not in text  # the logistic floor of sharpness is 1e-06 ...
+    stage = Usd.Stage.Open(str(path))
+    edits = stage.GetDefaultPrim().GetChild("Edits").GetChildren()
+    for prim, e in zip(edits, rig.edits):
+        assert list(prim.GetAttribute("shadingRig:sharpness").Get()) == [1e-6] * len(e.keys)
+        for attr, name in [("gain", "gain"), ("size", "size"), ("rotation", "rotation"), ("radius", "radius")]:
+            got = list(prim.GetAttribute(f"shadingRig:{attr}").Get())
+            want = [getattr(k, name) for k in e.keys]
+            np.testing.assert_allclose(got, want, rtol=FLOAT32_NOISE)
+            assert all(len(repr(g)) < len(repr(w)) for g, w in zip(got, want)), (attr, got, want)  # ... and short
+        for got, k in zip(prim.GetAttribute("shadingRig:keyPositions").Get(), e.keys):
+            np.testing.assert_allclose(tuple(got), k.position, rtol=FLOAT32_NOISE)
+    assert json.loads(stage.GetDefaultPrim().GetAttribute("shadingRig:fitJson").Get())["keys"] == [
+        {"iou": 0.9378}]
+    # doubles that are not float32 values are written bit for bit (the round-trip tests' rigs)
+    back = read_usd_rig(path)
+    assert back.pivot == rig.pivot and [k.light for k in back.edits[0].keys] == [k.light for k in rig.edits[0].keys]
+
+
+def test_tidy_rounds_only_float32_noise():
+    from shadingrig.rigs.export._numbers import FLOAT32_NOISE, tidy
+
+    rng = np.random.default_rng(3)
+    for x in rng.normal(size=300) * 10.0 ** rng.integers(-8, 6, size=300):
+        assert tidy(float(x)) == float(x)  # a double is kept bit for bit
+        x32 = float(np.float32(x))
+        y = tidy(x32)
+        assert abs(y - x32) <= FLOAT32_NOISE * abs(x32) and len(repr(y)) <= len(repr(x32))
+    assert tidy(float(np.float32(0.3))) == 0.3 and tidy(9.99994e-07) == 9.99994e-07  # a decimal as written
+    assert tidy(float(np.float32(9.99994e-07))) == 1e-06 and tidy(8.5625) == 8.5625 and tidy(0.0) == 0.0
+
+
+def test_usd_locators_are_guide_gizmos(tmp_path, spot):
+    from shadingrig.rigs.export._usd import GIZMO_SCALE, LIGHT_GIZMO, SHADOW_GIZMO
+
+    for drive in ("light", "frame"):
+        rig = make_rig(spot, drive)
+        stage = Usd.Stage.Open(str(export_checked(rig, tmp_path / drive)))
+        edits = stage.GetDefaultPrim().GetChild("Edits").GetChildren()
+        cache = UsdGeom.XformCache()
+        for prim, e in zip(edits, rig.edits):
+            gizmo, ray = UsdGeom.Sphere(prim.GetChild("Gizmo")), UsdGeom.BasisCurves(prim.GetChild("Ray"))
+            assert gizmo and ray
+            assert gizmo.GetPurposeAttr().Get() == UsdGeom.Tokens.guide == ray.GetPurposeAttr().Get()
+            assert gizmo.GetRadiusAttr().Get() == pytest.approx(GIZMO_SCALE * spot.diagonal, rel=1e-4)
+            want = LIGHT_GIZMO if e.keys[0].gain >= 0 else SHADOW_GIZMO
+            assert tuple(gizmo.GetDisplayColorAttr().Get()[0]) == pytest.approx(want)
+            pivot = np.asarray(e.pivot if e.pivot is not None else rig.pivot)
+            keys = e.keys if drive == "frame" else e.keys[:1]
+            for k in keys:
+                t = Usd.TimeCode(k.frame) if drive == "frame" else Usd.TimeCode.Default()
+                cache.SetTime(t)
+                m = cache.GetLocalToWorldTransform(gizmo.GetPrim())
+                np.testing.assert_allclose(tuple(m.ExtractTranslation()), k.position, rtol=1e-12)
+                a, b = (np.asarray(m.Transform(pxr.Gf.Vec3d(*p))) for p in ray.GetPointsAttr().Get(t))
+                np.testing.assert_allclose(a, k.position, atol=1e-9)
+                np.testing.assert_allclose(b, pivot, atol=1e-5)  # the line ends at the projection pivot
+            # the gizmos render only with the guide purpose: the default (render) bound is the mesh alone
+        bound = UsdGeom.BBoxCache(Usd.TimeCode.Default(), [UsdGeom.Tokens.default_]).ComputeWorldBound(stage.GetDefaultPrim())
+        np.testing.assert_allclose(bound.ComputeAlignedRange().GetMax(), spot.vertices.max(axis=0), atol=1e-5)
+        # reading back skips them: same rig
+        _close(rig.to_dict(), read_usd_rig(tmp_path / drive / "spot_rig.usda").to_dict())
+
+
+def test_usd_shader_bound_through_usdshade(tmp_path, spot):
+    from pxr import UsdShade
+
+    rig = make_rig(spot, "light")
+    path = export_checked(rig, tmp_path)
+    stage = Usd.Stage.Open(str(path))
+    mesh = stage.GetPrimAtPath("/spot_rig/Mesh")
+    assert mesh.HasAPI(UsdShade.MaterialBindingAPI)
+    material, _ = UsdShade.MaterialBindingAPI(mesh).ComputeBoundMaterial()
+    assert material and material.GetPath() == "/spot_rig/Looks/Toon"
+    # the universal surface: UsdPreviewSurface in the plain toon's lit colour
+    preview = material.ComputeSurfaceSource()[0]
+    assert preview.GetIdAttr().Get() == "UsdPreviewSurface"
+    assert tuple(preview.GetInput("diffuseColor").Get()) == pytest.approx(rig.toon.base_color)
+    # the OSL render context: the rig's shader, its source asset the .osl beside the layer
+    osl, out_name, _ = material.ComputeSurfaceSource("osl")
+    assert osl.GetPath() == "/spot_rig/Looks/Toon/ShadingRig" and out_name == "Cout"
+    assert osl.GetImplementationSource() == "sourceAsset"
+    asset = osl.GetSourceAsset("osl")
+    assert asset.path == "./spot_rig.osl"
+    resolved = path.parent / asset.path
+    from shadingrig.rigs.export._osl import shader_text
+
+    assert resolved.read_text() == shader_text(rig)
+    assert tuple(osl.GetInput("light_dir").Get()) == pytest.approx(rig.edits[0].keys[0].light, abs=1e-6)
+    # without a mesh there is nothing to bind; the material is still there for a pipeline to assign
+    stage = Usd.Stage.Open(str(export_rig(rig, "usd", tmp_path / "nomesh", include_mesh=False)[0]))
+    assert stage.GetPrimAtPath("/spot_rig/Looks/Toon") and not stage.GetPrimAtPath("/spot_rig/Mesh")

@@ -32,7 +32,22 @@ USD's linear interpolation of time samples, held before the first and after
 the last, *is* MODEL.md's frame blend, so any USD consumer reads the edit's
 parameters at a frame as the rig evaluates them.
 
-The stage's up axis is the rig's (``UsdGeom.SetStageUpAxis``).
+The stage's up axis is the rig's (``UsdGeom.SetStageUpAxis``), its
+``metersPerUnit`` the rig's ``units`` (metres where it names none; the rig's
+own ``shadingRig:units`` only where it names them), the root's ``kind``
+``component``. Besides the data above, for viewers and renderers:
+
+    /<Rig>/Edits/<edit>/Gizmo   Sphere, purpose guide: the locator (warm: adds light, blue: shadow)
+    /<Rig>/Edits/<edit>/Ray     BasisCurves, purpose guide: the locator to its projection pivot
+    /<Rig>/Looks/Toon           Material bound to the mesh (UsdShade.MaterialBindingAPI)
+        PreviewSurface          UsdPreviewSurface, the plain toon's lit colour (outputs:surface)
+        ShadingRig              the rig's OSL shader as its source asset (info:osl:sourceAsset =
+                                ./<shader>.osl, written beside the layer; outputs:osl:surface)
+
+Paths in the layer are relative to it (the mesh, the OSL shader, the fit
+record's ``job``). Numbers the fitter computed in float32 are written with
+their float32 noise rounded away (``_numbers.tidy``); every other double bit
+for bit.
 """
 
 from __future__ import annotations
@@ -44,9 +59,10 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import ShadingRigError
-from .._rig import FORMAT, INTERPOLATIONS, SUPPORTED_VERSIONS, VERSION, Edit, Key, Rig, Toon
+from .._rig import FORMAT, INTERPOLATIONS, SUPPORTED_VERSIONS, UNITS, VERSION, Edit, Key, Rig, Toon
 from . import rig_name
 from . import safe_identifier, unique_identifiers
+from ._numbers import tidy, tidy_all, tidy_json
 
 NS = "shadingRig"
 
@@ -64,12 +80,36 @@ SCALARS: dict[str, str] = {
 """Key parameter → attribute base name (``shadingRig:<name>``)."""
 
 
+GIZMO_SCALE = 0.03
+"""A locator gizmo's radius in mesh bounding-box diagonals (the key radius stands in without a mesh)."""
+
+LIGHT_GIZMO = (1.0, 0.75, 0.2)
+SHADOW_GIZMO = (0.25, 0.45, 1.0)
+"""Display colours of the gizmo of an edit that adds light (gain > 0 at its first key) and of one that adds shadow."""
+
+
 def _pxr():
     try:
         from pxr import Gf, Sdf, Usd, UsdGeom, Vt
     except ImportError:  # pragma: no cover - usd-core is a test dependency
         raise ShadingRigError("exporting to USD needs usd-core: pip install 'shadingrig[usd]'") from None
     return Gf, Sdf, Usd, UsdGeom, Vt
+
+
+def _v(Gf, v) -> Any:
+    """A ``Gf.Vec3d`` of ``v`` with float32 noise rounded away."""
+    return Gf.Vec3d(*tidy_all(v))
+
+
+def _relative_paths(obj: Any, base: Path) -> Any:
+    """``obj`` (the fit record) with every string that is an absolute path made relative to ``base``."""
+    if isinstance(obj, dict):
+        return {k: _relative_paths(v, base) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_relative_paths(v, base) for v in obj]
+    if isinstance(obj, str) and "\n" not in obj and os.path.isabs(obj):
+        return Path(os.path.relpath(obj, base)).as_posix()
+    return obj
 
 
 def prim_name(name: str) -> str:
@@ -104,20 +144,22 @@ def _load_mesh_arrays(rig: Rig, mesh: Any):
 def export_usd(
     rig: Rig, out_dir: str | os.PathLike[str], *, mesh: Any = None, include_mesh: bool = True, **options: Any
 ) -> list[Path]:
-    """Write ``rig`` as ``out_dir/<rig name>.usda`` (see the module doc for the layout).
+    """Write ``rig`` as ``out_dir/<rig name>.usda`` and its OSL shader beside it (see the module doc).
 
     **Options:**
 
     - ``mesh``: a mesh with ``vertices``, ``faces``, ``normals`` (e.g.
       ``shadingrig.render.load_mesh``'s); default: read ``rig.mesh_path``.
     - ``include_mesh``: write the ``UsdGeomMesh`` (default ``True``); without a
-      mesh path and without ``mesh`` it is left out.
+      mesh path and without ``mesh`` it is left out (and so is the material binding).
 
-    **Returns:** ``[path of the .usda]``.
+    **Returns:** ``[path of the .usda, path of the .osl]``.
     """
     if options:
         raise ShadingRigError(f"export usd: unknown option(s) {', '.join(sorted(options))}; it takes mesh=, include_mesh=")
     Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+    from pxr import Kind, UsdShade
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{rig_name(rig)}.usda"
@@ -131,20 +173,24 @@ def export_usd(
 
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if rig.up == "Y" else UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, rig.meters_per_unit)
     root_path = Sdf.Path("/" + rig_name(rig))
     root = UsdGeom.Xform.Define(stage, root_path).GetPrim()
     stage.SetDefaultPrim(root)
+    Usd.ModelAPI(root).SetKind(Kind.Tokens.component)
     T = Sdf.ValueTypeNames
     _attr(root, "format", T.String, FORMAT)
     _attr(root, "version", T.Int, VERSION)
     if rig.name is not None:
         _attr(root, "name", T.String, rig.name)
+    if rig.units is not None:
+        _attr(root, "units", T.Token, rig.units)
     _attr(root, "up", T.Token, rig.up)
-    _attr(root, "pivot", T.Double3, Gf.Vec3d(*rig.pivot))
+    _attr(root, "pivot", T.Double3, _v(Gf, rig.pivot))
     _attr(root, "drive", T.Token, rig.drive)
     _attr(root, "interpolation", T.Token, rig.interpolation)
     if rig.interpolation == "spherical-gaussian":
-        _attr(root, "kappa", T.Double, float(rig.kappa))
+        _attr(root, "kappa", T.Double, tidy(rig.kappa))
     if rig.mesh_path is not None:
         mp = rig.mesh_path
         if os.path.isabs(mp):
@@ -153,26 +199,29 @@ def export_usd(
     if rig.mesh_sha256 is not None:
         _attr(root, "meshSha256", T.String, rig.mesh_sha256)
     if rig.fit is not None:
-        _attr(root, "fitJson", T.String, json.dumps(rig.to_dict()["fit"], sort_keys=True))
+        record = _relative_paths(tidy_json(rig.to_dict()["fit"]), out.resolve())
+        _attr(root, "fitJson", T.String, json.dumps(record, sort_keys=True))
     t = rig.toon
-    _attr(root, "toon:shadowThreshold", T.Double, float(t.shadow_threshold))
+    _attr(root, "toon:shadowThreshold", T.Double, tidy(t.shadow_threshold))
     hi = _attr(root, "toon:highlightThreshold", T.Double)
     if t.highlight_threshold is not None:
-        hi.Set(float(t.highlight_threshold))
+        hi.Set(tidy(t.highlight_threshold))
     ol = _attr(root, "toon:outlineThreshold", T.Double)
     if t.outline_threshold is not None:
-        ol.Set(float(t.outline_threshold))
+        ol.Set(tidy(t.outline_threshold))
     _attr(root, "toon:castShadows", T.Bool, bool(t.cast_shadows))
-    _attr(root, "toon:baseColor", T.Color3d, Gf.Vec3d(*t.base_color))
-    _attr(root, "toon:shadeIntensity", T.Double, float(t.shade_intensity))
-    _attr(root, "toon:highlightIntensity", T.Double, float(t.highlight_intensity))
-    _attr(root, "toon:outlineColor", T.Color3d, Gf.Vec3d(*t.outline_color))
+    _attr(root, "toon:baseColor", T.Color3d, _v(Gf, t.base_color))
+    _attr(root, "toon:shadeIntensity", T.Double, tidy(t.shade_intensity))
+    _attr(root, "toon:highlightIntensity", T.Double, tidy(t.highlight_intensity))
+    _attr(root, "toon:outlineColor", T.Color3d, _v(Gf, t.outline_color))
 
+    import numpy as np
+
+    mesh_prim = None
+    diagonal = None
     if include_mesh:
         arrays = _load_mesh_arrays(rig, mesh)
         if arrays is not None:
-            import numpy as np
-
             v = np.ascontiguousarray(arrays[0], dtype=np.float32).reshape(-1, 3)
             f = np.ascontiguousarray(arrays[1], dtype=np.int32).reshape(-1, 3)
             n = np.ascontiguousarray(arrays[2], dtype=np.float32).reshape(-1, 3)
@@ -185,6 +234,8 @@ def export_usd(
             m.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
             m.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
             m.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([v.min(axis=0), v.max(axis=0)])))
+            mesh_prim = m.GetPrim()
+            diagonal = float(np.linalg.norm(v.max(axis=0).astype(np.float64) - v.min(axis=0)))
 
     edits_path = root_path.AppendChild("Edits")
     UsdGeom.Scope.Define(stage, edits_path)
@@ -195,37 +246,44 @@ def export_usd(
         _attr(prim, "name", T.String, e.name)
         _attr(prim, "projection", T.Token, e.projection)
         if e.pivot is not None:
-            _attr(prim, "pivot", T.Double3, Gf.Vec3d(*e.pivot))
+            _attr(prim, "pivot", T.Double3, _v(Gf, e.pivot))
         if e.locked:
             _attr(prim, "locked", T.Bool, True)
         translate = x.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble)
         if rig.drive == "frame":
             light = _attr(prim, "light", T.Vector3d)
             attrs = {k: _attr(prim, a, T.Double) for k, a in SCALARS.items()}
-            _attr(prim, "keyFrames", T.DoubleArray, Vt.DoubleArray([float(k.frame) for k in e.keys]))  # type: ignore[arg-type]
+            _attr(prim, "keyFrames", T.DoubleArray, Vt.DoubleArray(tidy_all(float(k.frame) for k in e.keys)))  # type: ignore[arg-type]
             for key in e.keys:
-                tc = Usd.TimeCode(float(key.frame))  # type: ignore[arg-type]
-                frames_all.append(float(key.frame))  # type: ignore[arg-type]
-                translate.Set(Gf.Vec3d(*key.position), tc)
-                light.Set(Gf.Vec3d(*key.light), tc)
+                tc = Usd.TimeCode(tidy(key.frame))  # type: ignore[arg-type]
+                frames_all.append(tidy(key.frame))  # type: ignore[arg-type]
+                translate.Set(_v(Gf, key.position), tc)
+                light.Set(_v(Gf, key.light), tc)
                 for k, a in attrs.items():
-                    a.Set(float(getattr(key, k)), tc)
+                    a.Set(tidy(getattr(key, k)), tc)
         else:
-            translate.Set(Gf.Vec3d(*e.keys[0].position))
-            _attr(prim, "keyLights", T.Vector3dArray, Vt.Vec3dArray([Gf.Vec3d(*k.light) for k in e.keys]))
-            _attr(prim, "keyPositions", T.Double3Array, Vt.Vec3dArray([Gf.Vec3d(*k.position) for k in e.keys]))
+            translate.Set(_v(Gf, e.keys[0].position))
+            _attr(prim, "keyLights", T.Vector3dArray, Vt.Vec3dArray([_v(Gf, k.light) for k in e.keys]))
+            _attr(prim, "keyPositions", T.Double3Array, Vt.Vec3dArray([_v(Gf, k.position) for k in e.keys]))
             for k, a in SCALARS.items():
-                _attr(prim, a, T.DoubleArray, Vt.DoubleArray([float(getattr(key, k)) for key in e.keys]))
+                _attr(prim, a, T.DoubleArray, Vt.DoubleArray(tidy_all(getattr(key, k) for key in e.keys)))
             if any(k.frame is not None for k in e.keys):
                 _attr(
                     prim,
                     "keyFrames",
                     T.DoubleArray,
-                    Vt.DoubleArray([float(k.frame) if k.frame is not None else math.nan for k in e.keys]),
+                    Vt.DoubleArray([tidy(k.frame) if k.frame is not None else math.nan for k in e.keys]),
                 )
+        _gizmo(stage, rig, e, prim.GetPath(), diagonal)
     if frames_all:
         stage.SetStartTimeCode(min(frames_all))
         stage.SetEndTimeCode(max(frames_all))
+
+    from ._osl import export_osl, shader_defaults
+
+    (osl_path,) = export_osl(rig, out)
+    _material(stage, rig, root_path, mesh_prim, osl_path, shader_defaults(rig))
+
     stage.GetRootLayer().documentation = (
         f"Shading Rig {rig.name or rig_name(rig)!r} (MODEL.md version {VERSION}), written by shadingrig"
     )
@@ -233,7 +291,74 @@ def export_usd(
     from .._atomic import write_text_atomic
 
     write_text_atomic(path, text)
-    return [path]
+    return [path, osl_path]
+
+
+def _gizmo(stage, rig: Rig, e: Edit, edit_path, diagonal: float | None) -> None:
+    """The edit's locator as guides: a sphere at the locator and a line from it to its projection pivot.
+
+    Both are children of the edit's Xform, so they follow ``xformOp:translate`` (and its time samples);
+    the line's far end is the pivot in the edit's local frame (time-sampled with the keys for frame drive).
+    """
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+    import numpy as np
+
+    scale = diagonal if diagonal else float(np.mean([k.radius for k in e.keys]))
+    r = tidy(float(np.float32(GIZMO_SCALE * scale)))
+    colour = Gf.Vec3f(*(LIGHT_GIZMO if e.keys[0].gain >= 0 else SHADOW_GIZMO))
+    sphere = UsdGeom.Sphere.Define(stage, edit_path.AppendChild("Gizmo"))
+    sphere.CreatePurposeAttr(UsdGeom.Tokens.guide)
+    sphere.CreateRadiusAttr(r)
+    sphere.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(-r, -r, -r), Gf.Vec3f(r, r, r)]))
+    sphere.CreateDisplayColorAttr(Vt.Vec3fArray([colour]))
+
+    pivot = np.asarray(e.pivot if e.pivot is not None else rig.pivot, dtype=np.float64)
+    ray = UsdGeom.BasisCurves.Define(stage, edit_path.AppendChild("Ray"))
+    ray.CreatePurposeAttr(UsdGeom.Tokens.guide)
+    ray.CreateTypeAttr(UsdGeom.Tokens.linear)
+    ray.CreateCurveVertexCountsAttr(Vt.IntArray([2]))
+    ray.CreateWidthsAttr(Vt.FloatArray([tidy(float(np.float32(r / 4)))]))
+    ray.SetWidthsInterpolation(UsdGeom.Tokens.constant)
+    ray.CreateDisplayColorAttr(Vt.Vec3fArray([colour]))
+    points, extent = ray.CreatePointsAttr(), ray.CreateExtentAttr()
+    keys = e.keys if rig.drive == "frame" else e.keys[:1]
+    for key in keys:
+        end = pivot - np.asarray(key.position, dtype=np.float64)
+        pts = Vt.Vec3fArray([Gf.Vec3f(0.0, 0.0, 0.0), Gf.Vec3f(*np.float32(end).tolist())])
+        lo, hi = np.minimum(0.0, end) - r, np.maximum(0.0, end) + r
+        box = Vt.Vec3fArray([Gf.Vec3f(*np.float32(lo).tolist()), Gf.Vec3f(*np.float32(hi).tolist())])
+        tc = Usd.TimeCode(tidy(key.frame)) if rig.drive == "frame" else Usd.TimeCode.Default()  # type: ignore[arg-type]
+        points.Set(pts, tc)
+        extent.Set(box, tc)
+
+
+def _material(stage, rig: Rig, root_path, mesh_prim, osl_path: Path, defaults: dict[str, Any]) -> None:
+    """``/<Rig>/Looks/Toon``: the OSL shader as the source asset, a UsdPreviewSurface of the plain toon's
+    lit colour as the universal fallback, bound to the mesh when there is one."""
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+    from pxr import UsdShade
+
+    T = Sdf.ValueTypeNames
+    looks = root_path.AppendChild("Looks")
+    UsdGeom.Scope.Define(stage, looks)
+    mat = UsdShade.Material.Define(stage, looks.AppendChild("Toon"))
+    preview = UsdShade.Shader.Define(stage, mat.GetPath().AppendChild("PreviewSurface"))
+    preview.CreateIdAttr("UsdPreviewSurface")
+    preview.CreateInput("diffuseColor", T.Color3f).Set(Gf.Vec3f(*tidy_all(rig.toon.base_color)))
+    preview.CreateInput("roughness", T.Float).Set(1.0)
+    preview.CreateInput("useSpecularWorkflow", T.Int).Set(0)
+    mat.CreateSurfaceOutput().ConnectToSource(preview.ConnectableAPI(), "surface")
+
+    osl = UsdShade.Shader.Define(stage, mat.GetPath().AppendChild("ShadingRig"))
+    osl.SetSourceAsset(Sdf.AssetPath("./" + osl_path.name), "osl")
+    osl.CreateInput("light_dir", T.Vector3f).Set(Gf.Vec3f(*tidy_all(defaults["light_dir"])))
+    osl.CreateInput("light_space", T.String).Set("object")
+    cout = osl.CreateOutput("Cout", T.Color3f)
+    osl.CreateOutput("tone", T.Float)
+    osl.CreateOutput("field", T.Float)
+    mat.CreateSurfaceOutput("osl").ConnectToSource(cout)
+    if mesh_prim is not None:
+        UsdShade.MaterialBindingAPI.Apply(mesh_prim).Bind(mat)
 
 
 # ---------------------------------------------------------------------- reader
@@ -284,6 +409,9 @@ def read_usd_rig(path: str | os.PathLike[str]) -> Rig:
         mp = mesh_path.path
         mesh_path = mp if os.path.isabs(mp) else os.path.normpath(os.path.join(str(path.parent.resolve()), mp))
     fit = _get(root, "fitJson")
+    units = _get(root, "units")
+    if units is not None and str(units) not in UNITS:
+        raise ShadingRigError(f"{path}: {NS}:units {units!r} is unknown: use one of {', '.join(UNITS)}")
     toon = Toon(
         shadow_threshold=float(_get(root, "toon:shadowThreshold", 0.0)),
         highlight_threshold=_opt_float(_get(root, "toon:highlightThreshold")),
@@ -351,12 +479,20 @@ def read_usd_rig(path: str | os.PathLike[str]) -> Rig:
         interpolation=interpolation,  # type: ignore[arg-type]
         drive=drive,  # type: ignore[arg-type]
         name=_get(root, "name"),
-        fit=None if fit is None else json.loads(fit),
+        fit=None if fit is None else _absolute_job(json.loads(fit), path.parent.resolve()),
+        units=None if units is None else str(units),
     )
     from .._schema import validate_rig
 
     validate_rig(rig, source=str(path))
     return rig
+
+
+def _absolute_job(record: Any, base: Path) -> Any:
+    """The fit record with its ``job`` path (written relative to the layer) absolute again."""
+    if isinstance(record, dict) and isinstance(record.get("job"), str) and not os.path.isabs(record["job"]):
+        record = {**record, "job": os.path.normpath(os.path.join(str(base), record["job"]))}
+    return record
 
 
 def _opt_float(v: Any) -> float | None:
