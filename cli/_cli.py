@@ -281,6 +281,27 @@ def dask_worker_cmd(
     os.execve(argv[0], argv, worker_env())
 
 
+@app.command("view")
+def view_cmd(
+    rig: Path = typer.Argument(..., help="The rig file (JSON)."),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", help="Output HTML page (default: the rig's name with .html, beside it)."),
+    open_page: bool = typer.Option(False, "--open", help="Open the page in the default web browser."),
+    job: Optional[Path] = typer.Option(None, "--job", help="A job file: its keyframes' paintings are shown over the view at their key's camera and light."),
+) -> None:
+    """Write one self-contained HTML page that plays the rig live in the browser (WebGL2): move the light, orbit, compare. See docs/viewer.md."""
+    from shadingrig.render._viewer import view_rig
+
+    try:
+        written = view_rig(rig, out, job_path=job)
+    except ShadingRigError as e:
+        raise _fail(str(e))
+    typer.echo(str(written))
+    if open_page:
+        import webbrowser
+
+        webbrowser.open(written.resolve().as_uri())
+
+
 def main() -> None:
     """Entry point of the ``shadingrig`` command."""
     try:

@@ -1,0 +1,59 @@
+// The shading pass: S = n . L + sum_i B_i at each pixel (MODEL.md "Combining edits"), the toon bands and outline.
+in vec3 vPos;
+in vec3 vNormal;
+uniform sampler2D uParams;   // the blend pass's output (4 texels per edit), unless INLINE_BLEND
+uniform int uMode;           // 0 the rig, 1 the plain toon, 2 the edit uOnly alone
+uniform int uOnly;
+uniform int uOutput;         // 0 toon colours, 1 tone codes ((tone + 1) * 50 / 255 in red, for tests)
+uniform int uInfluence;      // tint by the edits' summed push
+uniform vec3 uCamPos;
+uniform vec3 uCamDir;        // forward, for orthographic views
+uniform int uOrtho;
+uniform float uShadowT;
+uniform int uUseHi;
+uniform float uHiT;
+uniform int uUseOutline;
+uniform float uOutlineT;
+uniform vec3 uBase;
+uniform float uShadeI;
+uniform float uHiI;
+uniform vec3 uOutlineColor;
+out vec4 outColor;
+
+EditP loadEdit(int e) {
+#ifdef INLINE_BLEND
+    return blendEdit(e);
+#else
+    vec4 a = texelFetch(uParams, ivec2(0, e), 0), b = texelFetch(uParams, ivec2(1, e), 0);
+    vec4 c = texelFetch(uParams, ivec2(2, e), 0), d = texelFetch(uParams, ivec2(3, e), 0);
+    return EditP(a.xyz, a.w, b.x, b.y, b.z, b.w, c.x, c.y, c.z, c.w, d.xyz, d.w);
+#endif
+}
+
+void main() {
+    vec3 p = vPos;
+    vec3 n = normalize(vNormal);
+    float S = dot(n, uLight);
+    float B = 0.0;
+    if (uMode != 1) {
+        for (int e = 0; e < uNumEdits; ++e) {
+            if (uMode == 2 && e != uOnly) continue;
+            B += editPush(loadEdit(e), p, n, uLight);
+        }
+    }
+    S += B;
+    int tone = S <= uShadowT ? 0 : 1;
+    if (uUseHi == 1 && S > uHiT) tone = 2;
+    vec3 v = uOrtho == 1 ? -uCamDir : normalize(uCamPos - p);
+    if (uUseOutline == 1 && dot(n, v) < uOutlineT) tone = 3;
+    if (uOutput == 1) {
+        outColor = vec4(float(tone + 1) * 50.0 / 255.0, 0.0, 0.0, 1.0);
+        return;
+    }
+    vec3 col = tone == 0 ? uBase * uShadeI : tone == 1 ? uBase : tone == 2 ? uBase + (vec3(1.0) - uBase) * uHiI : uOutlineColor;
+    if (uInfluence == 1 && tone != 3) {
+        float k = clamp(abs(B), 0.0, 1.0) * 0.65;
+        col = mix(col, B > 0.0 ? vec3(1.0, 0.72, 0.0) : vec3(0.0, 0.75, 1.0), k);
+    }
+    outColor = vec4(col, 1.0);
+}

@@ -1,0 +1,338 @@
+"""``shadingrig view``: the page, and the GLSL model against ``render_tones`` in a real browser.
+
+Headless Chromium (Debian's, installed by tests/run.sh) runs WebGL2 on SwiftShader, driven by Playwright
+for Python. Each parity case opens the page at a fixed camera and light (URL parameters, then the page's
+``shadingrig.set``), reads the canvas's tone codes back and compares them with ``render_tones`` on the same
+camera at the same size: at least 99 % of the mesh pixels (of either image) in the same tone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from conftest import missing  # noqa: E402
+from shadingrig._cli import app
+from shadingrig.examples import example_path
+from shadingrig.render import Camera, gbuffer, load_mesh, render_tones
+from shadingrig.render._viewer import CHROMIUM_ARGS, chromium_path, file_url, read_tones, viewer_html
+from shadingrig.rigs import Edit, Rig, Toon
+
+pytestmark = pytest.mark.xdist_group("view")  # one worker, one browser for the file
+
+RIG = example_path("spot_rig.json")
+CAMERA = json.loads(Path(example_path("spot_camera.json")).read_text())
+PARITY = 0.99
+runner = CliRunner()
+DOCS_IMAGES = Path(__file__).resolve().parent.parent / "docs" / "images"
+
+
+def agreement(ref: np.ndarray, got: np.ndarray) -> float:
+    """Fraction of the pixels on the mesh in either image whose tone codes are equal."""
+    on = (ref >= 0) | (got >= 0)
+    return float(np.mean(ref[on] == got[on]))
+
+
+@pytest.fixture(scope="module")
+def browser():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        missing("playwright is not installed: run tests/run.sh, which installs the test dependencies")
+    exe = chromium_path()
+    if exe is None:
+        missing("Chromium is not installed: run tests/run.sh (it installs Debian's chromium), or set SHADINGRIG_CHROMIUM")
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=exe, args=list(CHROMIUM_ARGS))
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser):
+    pg = browser.new_page()
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    yield pg
+    pg.close()
+    assert not errors, errors
+
+
+def open_view(page, html: Path, **query) -> None:
+    page.goto(file_url(html, query))
+    page.wait_for_function("window.shadingrig && window.shadingrig.ready", timeout=60_000)
+    assert page.evaluate("shadingrig.error") is None
+
+
+def tones_at(page, light=None, frame=None, mode=None, only=None) -> np.ndarray:
+    opts = {}
+    if light is not None:
+        opts["light"] = [float(x) for x in light]
+    if frame is not None:
+        opts["frame"] = float(frame)
+    if mode is not None:
+        opts["mode"] = mode
+    if only is not None:
+        opts["only"] = only
+    if opts:
+        page.evaluate("o => shadingrig.set(o)", opts)
+    return read_tones(page)
+
+
+def write_page(tmp_path: Path, rig: Rig, mesh, name: str = "rig") -> Path:
+    path = tmp_path / f"{name}.html"
+    path.write_text(viewer_html(rig, mesh), encoding="utf-8")
+    return path
+
+
+def unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v)
+
+
+def check_parity(page, rig: Rig, mesh, camera: Camera, cases, label: str) -> list[float]:
+    """``cases``: ``(light, frame)`` pairs; every one must agree on ≥ 99 % of mesh pixels."""
+    gb = gbuffer(mesh, camera)
+    scores = []
+    for light, frame in cases:
+        ref = render_tones(rig, gb, unit(light), camera, frame)
+        got = tones_at(page, light=unit(light), frame=frame)
+        assert got.shape == ref.shape
+        a = agreement(ref, got)
+        scores.append(a)
+        print(f"parity {label} light {np.round(unit(light), 3).tolist()} frame {frame}: {100 * a:.2f} %")
+        assert a >= PARITY, (label, light, frame, a)
+        assert len(np.unique(ref[gb.mask])) >= 2, "a case whose image has one tone tests little"
+    return scores
+
+
+# ---------------------------------------------------------------- the page and the command (no browser)
+def test_view_writes_one_self_contained_page(tmp_path):
+    rig_path = tmp_path / "spot_rig.json"
+    rig = Rig.load(RIG)
+    rig.save(rig_path)
+    result = runner.invoke(app, ["view", str(rig_path)])
+    assert result.exit_code == 0, result.output
+    page = tmp_path / "spot_rig.html"  # the default: beside the rig
+    assert result.stdout.strip() == str(page)
+    text = page.read_text(encoding="utf-8")
+    assert "http://" not in text and "https://" not in text  # nothing to fetch: it opens from disk
+    assert "<script src" not in text and "<link" not in text
+    assert text.count("</script>") == text.count("<script")  # no data closed a script early
+    mesh = load_mesh(rig.mesh_path)
+    assert 36 * len(mesh.faces) < len(text) < 36 * len(mesh.faces) * 1.34 + 200_000  # binary buffers, base64
+
+
+def test_view_bad_rig_is_the_render_error(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "shadingrig.rig", "version": 2', encoding="utf-8")
+    nomesh = tmp_path / "nomesh.json"
+    d = Rig.load(RIG).to_dict()
+    d["mesh"] = {"path": None, "sha256": None}
+    nomesh.write_text(json.dumps(d), encoding="utf-8")
+    for rig in (bad, tmp_path / "absent.json"):
+        view = runner.invoke(app, ["view", str(rig), "-o", str(tmp_path / "v.html")])
+        render = runner.invoke(app, ["render", str(rig), "-o", str(tmp_path / "r.png"), "--light", "1,1,1"])
+        assert view.exit_code == render.exit_code == 2
+        assert view.stderr == render.stderr and len(view.stderr.splitlines()) == 1, (view.stderr, render.stderr)
+        assert view.stderr.startswith("shadingrig: error: ") and str(rig) in view.stderr
+    view = runner.invoke(app, ["view", str(nomesh), "-o", str(tmp_path / "v.html")])
+    assert view.exit_code == 2 and view.stderr == f"shadingrig: error: {nomesh}: the rig names no mesh.path to view\n"
+    folder = tmp_path / "afolder"
+    folder.mkdir()
+    view = runner.invoke(app, ["view", str(RIG), "-o", str(folder)])
+    assert view.exit_code == 2 and len(view.stderr.splitlines()) == 1 and str(folder) in view.stderr
+    assert not (tmp_path / "v.html").exists()
+
+
+# ---------------------------------------------------------------- parity with render_tones
+def test_parity_bundled_rig_four_lights(tmp_path, page):
+    """The demo's rig (version 1: spherical-Gaussian blend, highlights) at 4 lights, from the URL and by set()."""
+    rig = Rig.load(RIG)
+    mesh = load_mesh(rig.mesh_path)
+    cam = Camera.from_dict(CAMERA)
+    html = write_page(tmp_path, rig, mesh)
+    lights = [(-0.7, 0.4, -0.3), (0.1, 0.9, 0.4), (0.5, 0.6, -0.6), (-0.2, 0.3, -0.9)]
+    open_view(page, html, camera=cam.to_dict(), light=unit(lights[3]), ui="0", output="tones")
+    ref = render_tones(rig, gbuffer(mesh, cam), unit(lights[3]), cam)
+    assert agreement(ref, read_tones(page)) >= PARITY  # the URL's light
+    check_parity(page, rig, mesh, cam, [(L, None) for L in lights], "spot bundled")
+    # the plain toon and one edit alone, as the mode menu shows them
+    gb = gbuffer(mesh, cam)
+    L = unit(lights[0])
+    assert agreement(render_tones(rig.replace(edits=()), gb, L, cam), tones_at(page, L, mode=1)) >= PARITY
+    alone = rig.replace(edits=(rig.edits[1],))
+    assert agreement(render_tones(alone, gb, L, cam), tones_at(page, L, mode=2, only=1)) >= PARITY
+    assert agreement(render_tones(rig, gb, L, cam), tones_at(page, L, mode=0)) >= PARITY
+
+
+def _model_rig(mesh_name: str, edits: int, keys: int, seed: int) -> tuple[Rig, Camera]:
+    from shadingrig.fit._synthetic import model_case
+
+    case = model_case(seed, size=96, edits=edits, keys=keys, mesh_name=mesh_name)
+    cam = case.keys[0].paintings[0].camera.with_size(256, 256)
+    return case.truth, cam
+
+
+@pytest.mark.parametrize("mesh_name", ["spot", "suzanne"])
+@pytest.mark.parametrize("edits", [1, 8])
+def test_parity_model_rigs(tmp_path, page, mesh_name, edits):
+    """Model-made random rigs (linear blend over their keys), 4 lights: 2 of their keys, 2 between or beyond."""
+    rig, cam = _model_rig(mesh_name, edits, 2 if edits == 1 else 3, seed=7 + edits)
+    assert len(rig.edits) == edits
+    if edits == 8:  # every band: highlight and outline too
+        rig = rig.replace(toon=Toon(highlight_threshold=0.75, outline_threshold=0.15, base_color=(0.9, 0.6, 0.5)))
+    mesh = load_mesh(rig.mesh_path)
+    keys = [np.asarray(k.light) for k in rig.edits[0].keys]
+    lights = [keys[0], keys[1], unit(keys[0] + keys[1]), unit(2 * keys[-1] - unit(keys[0] + keys[1]))]
+    html = write_page(tmp_path, rig, mesh)
+    open_view(page, html, camera=cam.to_dict(), ui="0")
+    check_parity(page, rig, mesh, cam, [(L, None) for L in lights], f"{mesh_name} {edits} edits")
+
+
+def test_parity_three_keys_between(tmp_path, page):
+    """A 3-key rig (one triangle of the linear blend) inside its triangle, on an edge, and outside it."""
+    from shadingrig.fit._synthetic import moving_keys_case
+
+    bc = moving_keys_case(1, size=96, keys=3, edits=3)
+    rig = bc.case.truth
+    assert all(len(e.keys) == 3 for e in rig.edits)
+    from shadingrig.rigs._blend import blend_plan
+
+    k = [np.asarray(x.light) for x in rig.edits[0].keys]
+    assert len(blend_plan(np.asarray(k))["triangles"]) == 1
+    mesh = load_mesh(rig.mesh_path)
+    cam = bc.camera.with_size(256, 256)
+    lights = [unit(k[0] + k[1] + k[2]), unit(k[0] + 2 * k[2]), unit(k[0] + k[1]), unit(3 * k[1] - k[0] - k[2])]
+    html = write_page(tmp_path, rig, mesh)
+    open_view(page, html, camera=cam.to_dict(), ui="0")
+    check_parity(page, rig, mesh, cam, [(L, None) for L in lights], "3 keys between")
+
+
+def test_parity_frame_driven(tmp_path, page):
+    """A rig driven by frame: keys at frames 0, 10 and 24, played between them and held outside."""
+    base, cam = _model_rig("suzanne", 4, 3, seed=3)
+    frames = (0.0, 10.0, 24.0)
+    # stored out of frame order: the page sorts each edit's keys by frame, as the exporters do
+    edits = tuple(Edit(e.name, tuple(kk.replace(frame=f) for kk, f in zip(e.keys, frames))[::-1], projection=e.projection)
+                  for e in base.edits)
+    rig = base.replace(edits=edits, drive="frame")
+    mesh = load_mesh(rig.mesh_path)
+    html = write_page(tmp_path, rig, mesh)
+    L = np.asarray(base.edits[0].keys[0].light)
+    open_view(page, html, camera=cam.to_dict(), ui="0", frame="4")
+    gb = gbuffer(mesh, cam)
+    assert agreement(render_tones(rig, gb, L, cam, 4.0), tones_at(page, L)) >= PARITY
+    check_parity(page, rig, mesh, cam, [(L, f) for f in (3.0, 10.0, 17.5, 30.0, -5.0)], "frame-driven")
+    assert agreement(render_tones(rig, gb, L, cam, 3.0), render_tones(rig, gb, L, cam, 17.5)) < 0.995  # frames differ
+
+
+def test_parity_inline_blend(tmp_path, page):
+    """Without float render targets the key blend runs inside the shading pass: the same image."""
+    rig, cam = _model_rig("spot", 3, 3, seed=5)
+    mesh = load_mesh(rig.mesh_path)
+    html = write_page(tmp_path, rig, mesh)
+    open_view(page, html, camera=cam.to_dict(), ui="0", blend="inline")
+    assert page.evaluate("shadingrig.blendPass") is False
+    k = [np.asarray(x.light) for x in rig.edits[0].keys]
+    check_parity(page, rig, mesh, cam, [(unit(k[0] + k[1] + k[2]), None), (k[1], None)], "inline blend")
+
+
+# ---------------------------------------------------------------- interaction
+def test_drag_the_light(tmp_path, page):
+    """Dragging on the light sphere moves the light to the point under the pointer; the picture follows the rig."""
+    rig = Rig.load(RIG)
+    mesh = load_mesh(rig.mesh_path)
+    cam = Camera.from_dict(CAMERA)
+    html = write_page(tmp_path, rig, mesh)
+    page.set_viewport_size({"width": 560, "height": 360})
+    open_view(page, html, camera=cam.to_dict(), light=unit((-0.7, 0.4, -0.3)), locators="1")
+    gb = gbuffer(mesh, cam)
+    before = read_tones(page)
+    L0 = np.asarray(page.evaluate("shadingrig.state.light"))
+    assert agreement(render_tones(rig, gb, L0, cam), before) >= PARITY
+    box = page.locator("#sr-sphere").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx - 30, cy - 20)
+    page.mouse.down()
+    end = (cx + 45, cy - 35)
+    for i in range(1, 6):
+        page.mouse.move(cx - 30 + (end[0] - cx + 30) * i / 5, cy - 20 + (end[1] - cy + 20) * i / 5)
+    page.mouse.up()
+    page.wait_for_timeout(100)
+    L1 = np.asarray(page.evaluate("shadingrig.state.light"))
+    # the light under the pointer: x = L.r, y = L.u on the disc, the hemisphere towards the camera
+    r, u, f = cam.frame()
+    radius = box["width"] / 2 - 10
+    x, y = (end[0] - cx) / radius, (cy - end[1]) / radius
+    expected = x * r + y * u - np.sqrt(1 - x * x - y * y) * f
+    assert np.allclose(L1, expected, atol=2e-3), (L1, expected)
+    after = read_tones(page)
+    ref_before, ref_after = render_tones(rig, gb, L0, cam), render_tones(rig, gb, L1, cam)
+    assert agreement(ref_after, after) >= PARITY
+    changed_ref, changed = ref_before != ref_after, before != after
+    assert changed_ref[gb.mask].mean() > 0.05  # the drag changes the picture a lot...
+    assert np.mean(changed_ref[gb.mask] == changed[gb.mask]) >= PARITY  # ...where the rig says
+    # the locators follow the light: the blend pass's locators are the rig's at L1
+    from shadingrig.rigs import rig_params
+
+    locs = page.evaluate("shadingrig.locators()")
+    assert np.allclose([loc["position"] for loc in locs], rig_params(rig, L1)["position"], atol=1e-4)
+    # clicking a key's marker jumps to that key's light
+    key = page.evaluate("shadingrig.data.keyLights[1]")
+    sx, sy, _ = page.evaluate("L => shadingrig.sphereXY(L)", key["light"])
+    page.mouse.click(box["x"] + sx, box["y"] + sy)
+    page.wait_for_timeout(100)
+    assert np.allclose(page.evaluate("shadingrig.state.light"), unit(key["light"]), atol=1e-9)
+    shot = tmp_path / "viewer.png"
+    page.screenshot(path=str(shot))
+    if os.environ.get("SHADINGRIG_DOCS_IMAGES"):  # the README's screenshot
+        shutil.copyfile(shot, DOCS_IMAGES / "viewer.png")
+
+
+def test_job_paintings_over_their_keys(tmp_path, page):
+    """--job: each keyframe's painting is shown when the view is at its camera and light, and not elsewhere."""
+    from shadingrig.fit import load_job, write_paintover
+    from shadingrig.fit._job import job_from_dict
+
+    rig = Rig.load(RIG)
+    cam = dict(CAMERA, width=128, height=128)
+    data = {"mesh": rig.mesh_path, "name": "viewjob", "camera": cam, "toon": {"shadow_threshold": 0.0},
+            "keyframes": [{"name": "left", "light": [-0.7, 0.4, -0.3]}, {"name": "top", "light": [0.1, 0.9, 0.4]}]}
+    written = write_paintover(job_from_dict(data, tmp_path, name="viewjob", require_targets=False), tmp_path / "paint")
+    job_path = [p for p in written if p.name == "job.json"][0]
+    rig_path = tmp_path / "rig.json"
+    rig.save(rig_path)
+    result = runner.invoke(app, ["view", str(rig_path), "--job", str(job_path), "-o", str(tmp_path / "v.html")])
+    assert result.exit_code == 0, result.output
+    open_view(page, tmp_path / "v.html")
+    assert page.evaluate("shadingrig.paintingShown") is None or page.evaluate("shadingrig.paintingShown") == "left"
+    page.evaluate("shadingrig.goToKey('top')")
+    assert page.evaluate("shadingrig.paintingShown") == "top"
+    assert page.locator("#sr-painting").is_visible()
+    page.evaluate("shadingrig.set({light: [0.3, 0.5, -0.8]})")
+    assert page.evaluate("shadingrig.paintingShown") is None
+    assert not page.locator("#sr-painting").is_visible()
+    assert [b.inner_text() for b in page.locator(".sr-key").all()] == [k.name for k in load_job(job_path).keyframes]
+
+
+def test_no_webgl2_message(browser, tmp_path):
+    """Where WebGL2 is missing the page says so in words, not with a blank canvas."""
+    rig = Rig.load(RIG)
+    html = write_page(tmp_path, rig, load_mesh(rig.mesh_path))
+    pg = browser.new_page()
+    pg.add_init_script("""(() => { const get = HTMLCanvasElement.prototype.getContext;
+        HTMLCanvasElement.prototype.getContext = function (kind, o) { return kind === 'webgl2' ? null : get.call(this, kind, o); }; })()""")
+    pg.goto(file_url(html))
+    pg.wait_for_function("window.shadingrig && window.shadingrig.ready")
+    assert pg.evaluate("document.body.dataset.state") == "no-webgl2"
+    msg = pg.locator("#sr-message")
+    assert msg.is_visible() and "WebGL2" in msg.inner_text()
+    assert not pg.locator("#sr-canvas").is_visible()
+    pg.close()
