@@ -23,13 +23,21 @@ import typer  # noqa: E402
 from shadingrig import __version__  # noqa: E402
 from shadingrig.rigs._errors import ShadingRigError  # noqa: E402
 
+from shadingrig._help import HELP_OPTIONS, LoopGroup  # noqa: E402
+
 app = typer.Typer(
     name="shadingrig",
-    help="Fit Shading Rigs to toon paintovers, render them, and export them to Blender, USD, OSL and Maya.",
+    help="Fit Shading Rigs to toon paintovers, render them, and export them to Blender, USD, OSL and Maya.\n\n"
+         "The loop: examples copy (a mesh and a starter job) → paintover → paint → fit → render → export.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=LoopGroup,
+    context_settings=HELP_OPTIONS,
 )
+
+BACKEND_CHOICES = "mitsuba|embree"
+EXPORT_CHOICES = "blender|usd|osl|maya"
 
 
 def _fail(msg: str, code: int = 2) -> "typer.Exit":
@@ -62,43 +70,62 @@ def _parse_size(text: Optional[str]) -> Optional[tuple[int, int]]:
     return w, h
 
 
-def _light_from_args(light: Optional[str], azimuth: Optional[float], elevation: Optional[float], up: str):
+SWEEP_ELEVATION = 30.0
+"""The elevation of ``render --sweep`` when ``--elevation`` is not given, in degrees."""
+
+
+def _lights_from_args(lights: list[str], azimuth: Optional[float], elevation: Optional[float], sweep: Optional[str],
+                      rig: Path) -> list[tuple[str, object]]:
+    """The lights of ``render``, each with its caption: every ``--light``, the ``--azimuth``/``--elevation``
+    light, the ``--sweep`` lights, in that order."""
+    from shadingrig._commands import parse_sweep
     from shadingrig.rigs._lights import light_from_angles, parse_light_arg
 
-    if light is not None and (azimuth is not None or elevation is not None):
+    if lights and azimuth is not None:
         raise ShadingRigError("give either --light X,Y,Z or --azimuth/--elevation, not both")
-    if light is not None:
-        return parse_light_arg(light, up)  # type: ignore[arg-type]
-    if azimuth is None or elevation is None:
+    if sweep is not None and azimuth is not None:
+        raise ShadingRigError("give either --sweep AZ0:AZ1:N or --azimuth, not both (--elevation sets the sweep's)")
+    if lights and elevation is not None and sweep is None:
+        raise ShadingRigError("give either --light X,Y,Z or --azimuth/--elevation, not both")
+    up = "Y"  # a vector is rig space already; azimuth/elevation follow the rig's up axis (MODEL.md)
+    if azimuth is not None or sweep is not None:
+        from shadingrig.rigs import Rig
+
+        up = Rig.load(rig).up
+    out: list[tuple[str, object]] = [(text, parse_light_arg(text, "Y")) for text in lights]
+    if azimuth is not None:
+        if elevation is None:
+            raise ShadingRigError("give the light as --light X,Y,Z or as --azimuth DEG --elevation DEG")
+        out.append((f"az {azimuth:g}° el {elevation:g}°", light_from_angles(azimuth, elevation, up)))  # type: ignore[arg-type]
+    if sweep is not None:
+        out += parse_sweep(sweep, SWEEP_ELEVATION if elevation is None else elevation, up)
+    if not out:
         raise ShadingRigError("give the light as --light X,Y,Z or as --azimuth DEG --elevation DEG")
-    return light_from_angles(azimuth, elevation, up)  # type: ignore[arg-type]
+    return out
 
 
 @app.command()
 def render(
     rig: Path = typer.Argument(..., help="The rig file (JSON)."),
-    out: Path = typer.Option(..., "-o", "--out", help="Output PNG (RGBA, alpha 0 off the mesh)."),
-    light: Optional[str] = typer.Option(None, "--light", help="Direction towards the light, X,Y,Z in rig space."),
+    out: Path = typer.Option(..., "-o", "--out", help="Output PNG (RGBA, alpha 0 off the mesh); with several lights, a contact sheet."),
+    light: Optional[list[str]] = typer.Option(None, "--light", metavar="X,Y,Z", help="Direction towards the light, X,Y,Z in rig space; repeat it for a contact sheet of several lights."),
     azimuth: Optional[float] = typer.Option(None, "--azimuth", help="Light azimuth in degrees (with --elevation)."),
-    elevation: Optional[float] = typer.Option(None, "--elevation", help="Light elevation in degrees."),
-    camera: Optional[Path] = typer.Option(None, "--camera", help="Camera JSON; default: frame the whole mesh from the front."),
-    size: Optional[str] = typer.Option(None, "--size", help="Image size WIDTHxHEIGHT (overrides the camera's)."),
-    backend: str = typer.Option("mitsuba", "--backend", help="G-buffer backend: mitsuba or embree."),
+    elevation: Optional[float] = typer.Option(None, "--elevation", help="Light elevation in degrees (of --azimuth, or of --sweep: default 30)."),
+    sweep: Optional[str] = typer.Option(None, "--sweep", metavar="AZ0:AZ1:N", help="N lights at azimuths from AZ0 to AZ1 degrees (both included) at --elevation, on one contact sheet, rendered in one call."),
+    camera: Optional[Path] = typer.Option(None, "--camera", help="Camera JSON, or a job file (its camera); default: frame the whole mesh from the front."),
+    size: Optional[str] = typer.Option(None, "--size", metavar="WxH", help="Image size WIDTHxHEIGHT, e.g. 512x512 (overrides the camera's; default without --camera: 512x512)."),
+    plain: bool = typer.Option(False, "--plain", help="Render the plain toon: the rig's toon bands without its edits."),
+    backend: str = typer.Option("mitsuba", "--backend", metavar=BACKEND_CHOICES, help="G-buffer backend."),
     frame: Optional[float] = typer.Option(None, "--frame", help="Frame number, for a rig driven by frame."),
-    field: Optional[Path] = typer.Option(None, "--field", help="Also write the raw field S as .npy (NaN off the mesh)."),
+    field: Optional[Path] = typer.Option(None, "--field", help="Also write the raw field S as .npy (NaN off the mesh); one light only."),
 ) -> None:
-    """Render a rig's toon shading under one light to a PNG."""
+    """Render a rig's toon shading under a light to a PNG, or under several lights to one contact sheet."""
     from shadingrig._commands import render_rig
 
     try:
-        up = "Y"  # a vector is rig space already; azimuth/elevation follow the rig's up axis (MODEL.md)
-        if light is None and azimuth is not None and elevation is not None:
-            from shadingrig.rigs import Rig
-
-            up = Rig.load(rig).up
-        L = _light_from_args(light, azimuth, elevation, up)
-        written = render_rig(rig, out, L, camera_path=camera, size=_parse_size(size), backend=backend, frame=frame,
-                             field_path=field)
+        lights = _lights_from_args(list(light or []), azimuth, elevation, sweep, rig)
+        written = render_rig(rig, out, lights if len(lights) > 1 else lights[0][1], camera_path=camera,  # type: ignore[arg-type]
+                             size=_parse_size(size), backend=backend, frame=frame, field_path=field, plain=plain)
     except ShadingRigError as e:
         raise _fail(str(e))
     for p in written:
@@ -127,40 +154,51 @@ def demo(
 def paintover(
     job: Path = typer.Argument(..., help="The job file (JSON)."),
     out: Path = typer.Option(..., "-o", "--out", help="Folder for the templates and their job.json."),
-    backend: Optional[str] = typer.Option(None, "--backend", help="G-buffer backend (default: the job's)."),
-    force: bool = typer.Option(False, "--force", help="Overwrite templates already in DIR (they may be paintings)."),
+    backend: Optional[str] = typer.Option(None, "--backend", metavar=BACKEND_CHOICES, help="G-buffer backend (default: the job's fit.backend, mitsuba)."),
+    force: bool = typer.Option(False, "--force", help="Replace paintings too with fresh templates (the paintings are lost)."),
 ) -> None:
-    """Render, per keyframe, the plain toon template to paint over, and a job file pointing at it."""
+    """Render, per keyframe, the plain toon template to paint over, and DIR/job.json pointing at it.
+
+    Into a folder that holds paintings already (a keyframe added to a painted job), only the missing templates are written: a PNG that differs from its template is a painting and is kept; one that still equals its template is written again. DIR/job.json keeps the job's name (default: the mesh's stem for a job.json), which names the fitted rig and what export writes.
+    """
     from shadingrig.fit import load_job, write_paintover
 
     try:
-        written = write_paintover(load_job(job, require_targets=False), out, backend=backend, overwrite=force)
+        loaded = load_job(job, require_targets=False)
+        written = write_paintover(loaded, out, backend=backend, overwrite=force)
     except ShadingRigError as e:
         raise _fail(str(e))
     for p in written:
         typer.echo(str(p))
+    kept = [Path(out) / f"{k.name}.png" for k in loaded.keyframes
+            if (Path(out) / f"{k.name}.png").resolve() not in {p.resolve() for p in written}]
+    for p in kept:
+        typer.echo(f"kept {p}: a painting (differs from its template)", err=True)
 
 
 @app.command("fit")
 def fit_cmd(
     job: Path = typer.Argument(..., help="The job file (JSON)."),
     out: Path = typer.Option(..., "-o", "--out", help="Folder for rig.json, report.html and images."),
-    init: Optional[Path] = typer.Option(None, "--init", help="Start from this rig; its edits marked locked keep their values."),
-    min_iou: Optional[float] = typer.Option(None, "--min-iou", help="Exit 1 when a key's shadow IoU is below this (default: the job's, else 0.9)."),
+    init: Optional[Path] = typer.Option(None, "--init", help="Start from this rig; its edits marked locked keep their values, and the output keeps its edit order."),
+    name: Optional[str] = typer.Option(None, "--name", help="The rig's name (default: the job's name; for a job.json without one, the mesh's stem); export names its files and prims after it."),
+    min_iou: Optional[float] = typer.Option(None, "--min-iou", help="Exit 1 when a key's shadow IoU is below this (default: the job's fit.min_iou, 0.9)."),
+    allow_unpainted: bool = typer.Option(False, "--allow-unpainted", help="Fit even when no target differs from the plain toon (untouched templates): still a warning, and the exit code is the fit's."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress output."),
     as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary on stdout."),
     no_loo: bool = typer.Option(False, "--no-loo", help="Skip leave-one-key-out (by default, for 3 keys or more, each key is left out in turn and the refit scored there: one extra fit per key)."),
 ) -> None:
-    """Fit a rig to the job's paintovers and write rig.json and report.html.
+    """Fit a rig to the job's paintovers and write DIR/rig.json and DIR/report.html.
 
-    The summary gives each key's scores, the stability between neighbouring keys (pixels whose tone changes more than once over 17 lights from one key to the other; the plain toon's beside it) and, for 3 keys or more, each key's score when the rig is refitted without it. Leave-one-key-out does not change the exit code.
+    An earlier fit in DIR is never overwritten: it is moved to DIR/history/001/ (then 002, ...) first, so DIR/rig.json is always the latest. Targets that all still equal their paintover templates are a warning and exit 1, nothing fitted (--allow-unpainted fits them). The summary gives each key's scores, the stability between neighbouring keys (pixels whose tone changes more than once over 17 lights from one key to the other; the plain toon's beside it) and, for 3 keys or more, each key's score when the rig is refitted without it. Leave-one-key-out does not change the exit code.
     """
     from shadingrig.fit import run_job
     from shadingrig._progress import make_progress
 
     try:
         with make_progress(quiet or as_json) as progress:
-            summary = run_job(job, out, init=init, min_iou=min_iou, progress=progress, loo=False if no_loo else None)
+            summary = run_job(job, out, init=init, min_iou=min_iou, progress=progress, loo=False if no_loo else None,
+                              name=name, allow_unpainted=allow_unpainted)
     except ShadingRigError as e:
         raise _fail(str(e))
     if as_json:
@@ -168,6 +206,11 @@ def fit_cmd(
     elif not quiet:
         for line in fit_summary_lines(summary):
             typer.echo(line)
+    if summary.get("unpainted") and not allow_unpainted:
+        if quiet or as_json:  # the progress printed it otherwise
+            typer.echo(f"warning: {summary['warnings'][-1]}", err=True)
+        typer.echo("nothing fitted: paint over the templates, or give --allow-unpainted to fit them as they are", err=True)
+        raise typer.Exit(1)
     raise typer.Exit(0 if summary["ok"] else 1)
 
 
@@ -196,16 +239,21 @@ def fit_summary_lines(summary: dict) -> list[str]:
                 continue
             fit = f"  (fit {r['fit_iou']:.3f})" if r.get("fit_iou") is not None else ""
             lines.append(f"  {r['key']:<{width}}  IoU {r['iou']:.3f}  accuracy {r['accuracy']:.4f}{fit}")
+    lines += [f"note: {n}" for n in summary.get("notes") or []]
     lines += [f"warning: {w}" for w in summary.get("warnings") or []]
-    lines.append(f"rig: {summary['rig']}  report: {summary['report']}")
+    if summary.get("earlier"):
+        lines.append(f"the earlier fit in this folder is kept in {summary['earlier']}")
+    if summary.get("rig") is not None:
+        lines.append(f"rig: {summary['rig']}  report: {summary['report']}")
     return lines
 
 
 @app.command("export")
 def export_cmd(
     rig: Path = typer.Argument(..., help="The rig file (JSON)."),
-    to: str = typer.Option(..., "--to", help="blender, usd, osl or maya."),
+    to: str = typer.Option(..., "--to", metavar=EXPORT_CHOICES, help="The application to export for."),
     out: Path = typer.Option(..., "-o", "--out", help="Output folder (created)."),
+    name: Optional[str] = typer.Option(None, "--name", help="The name to export under (default: the rig's name, which fit takes from the job); files, prims and shaders are named after it."),
     blend: bool = typer.Option(False, "--blend", help="With --to blender: also build DIR/<rig>.blend with the bpy module ($SHADINGRIG_BPY_PYTHON)."),
 ) -> None:
     """Export a rig for Blender, USD pipelines, OSL renderers or Maya."""
@@ -215,11 +263,57 @@ def export_cmd(
     try:
         if blend and to != "blender":
             raise ShadingRigError("--blend only applies to --to blender")
-        written = export_rig(Rig.load(rig), to, out, **({"build_blend": True} if blend else {}))
+        written = export_rig(Rig.load(rig), to, out, name=name, **({"build_blend": True} if blend else {}))
     except ShadingRigError as e:
         raise _fail(str(e))
     except ImportError as e:
         raise _fail(f"the {to} exporter needs a package that is not installed ({e}): pip install 'shadingrig[{to}]'")
+    for p in written:
+        typer.echo(str(p))
+
+
+examples_app = typer.Typer(
+    name="examples",
+    help="The bundled example meshes: list them, or copy one out with a starter job.",
+    cls=LoopGroup,
+    invoke_without_command=True,
+    context_settings=HELP_OPTIONS,
+)
+app.add_typer(examples_app, name="examples")
+
+
+@examples_app.callback()
+def examples_cmd(ctx: typer.Context) -> None:
+    """The bundled example meshes: `shadingrig examples` lists them, `examples copy NAME -o DIR` copies one out."""
+    if ctx.invoked_subcommand is None:
+        examples_list()
+
+
+@examples_app.command("list")
+def examples_list() -> None:
+    """List the bundled meshes: name, what it is, and where the file is."""
+    from shadingrig._examples import example_lines
+
+    for line in example_lines():
+        typer.echo(line)
+
+
+@examples_app.command("copy")
+def examples_copy(
+    name: str = typer.Argument(..., help="The example: suzanne or spot (`shadingrig examples` lists them)."),
+    out: Path = typer.Option(..., "-o", "--out", help="Folder for the mesh and its starter job.json (created)."),
+    force: bool = typer.Option(False, "--force", help="Replace the mesh or job.json if the folder has them already."),
+) -> None:
+    """Copy a bundled mesh into DIR with a starter DIR/job.json (its camera, two key lights, no targets yet).
+
+    Then: shadingrig paintover DIR/job.json -o DIR/paint/, paint over the templates, and fit DIR/paint/job.json.
+    """
+    from shadingrig._examples import copy_example
+
+    try:
+        written = copy_example(name, out, force=force)
+    except ShadingRigError as e:
+        raise _fail(str(e))
     for p in written:
         typer.echo(str(p))
 

@@ -25,7 +25,10 @@ def _png_bytes(rgba: np.ndarray) -> bytes:
 
 
 def load_camera(path: str | os.PathLike[str]):
-    """A camera from a JSON file, with errors naming the file."""
+    """A camera from a JSON file (a camera, or a job file: its ``camera``), with errors naming the file.
+
+    A job file is told from a camera by its ``keyframes`` or ``mesh`` key.
+    """
     from shadingrig.render import Camera
 
     p = Path(path)
@@ -35,31 +38,95 @@ def load_camera(path: str | os.PathLike[str]):
         raise ShadingRigError(f"{p}: no such camera file") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ShadingRigError(f"{p}: cannot read the camera JSON ({e})") from None
+    where = str(p)
+    if isinstance(data, dict) and ("keyframes" in data or "mesh" in data):
+        if not isinstance(data.get("camera"), dict):
+            raise ShadingRigError(f"{p}: a job file without a camera object: give a camera or a job with one")
+        data, where = data["camera"], f"{p}: camera"
     try:
-        return Camera.from_dict(data, where=str(p))
+        return Camera.from_dict(data, where=where)
     except ShadingRigError as e:
         msg = str(e)
         raise ShadingRigError(msg if str(p) in msg else f"{p}: {msg}") from None
 
 
+def parse_sweep(text: str, elevation: float, up: str) -> list[tuple[str, np.ndarray]]:
+    """``--sweep AZ0:AZ1:N``: ``N ≥ 2`` lights at azimuths evenly from AZ0 to AZ1 (both included), in degrees,
+    at ``elevation``; each with its caption ``az A° el E°``."""
+    from shadingrig.rigs._lights import light_from_angles
+
+    try:
+        a0, a1, n_text = text.split(":")
+        az0, az1, n = float(a0), float(a1), int(n_text)
+    except ValueError:
+        raise ShadingRigError(f"--sweep must be AZ0:AZ1:N (degrees, degrees, a count), e.g. -90:90:7, got {text!r}") from None
+    if not (math.isfinite(az0) and math.isfinite(az1) and math.isfinite(elevation)):
+        raise ShadingRigError(f"--sweep and --elevation must be finite degrees, got {text!r} at {elevation}")
+    if not 2 <= n <= SHEET_MAX:
+        raise ShadingRigError(f"--sweep's count must be 2 to {SHEET_MAX} lights, got {n}")
+    return [(f"az {az:g}° el {elevation:g}°", light_from_angles(az, elevation, up))  # type: ignore[arg-type]
+            for az in np.linspace(az0, az1, n).round(6)]
+
+
+SHEET_MAX = 64
+"""The most lights one ``render`` call puts on a contact sheet."""
+
+SHEET_COLUMNS = 8
+"""Tiles per row of a contact sheet."""
+
+
+def contact_sheet(tiles: list[np.ndarray], captions: list[str]) -> np.ndarray:
+    """Tiles (RGBA, one size) in rows of ``SHEET_COLUMNS``, each over a light grey with its caption below.
+
+    **Returns:** an opaque 8-bit RGBA image ``(rows (H + 14), cols W, 4)``.
+    """
+    from PIL import Image, ImageDraw
+
+    h, w = tiles[0].shape[:2]
+    band = 14
+    cols = min(len(tiles), SHEET_COLUMNS)
+    rows = -(-len(tiles) // cols)
+    sheet = Image.new("RGBA", (cols * w, rows * (h + band)), (235, 235, 235, 255))
+    draw = ImageDraw.Draw(sheet)
+    for i, (tile, caption) in enumerate(zip(tiles, captions)):
+        x, y = (i % cols) * w, (i // cols) * (h + band)
+        im = Image.fromarray(np.ascontiguousarray(tile), "RGBA")
+        sheet.alpha_composite(im, (x, y))
+        draw.text((x + 3, y + h + 1), caption, fill=(30, 30, 30, 255))
+    return np.asarray(sheet)
+
+
 def render_rig(
     rig_path: str | os.PathLike[str],
     out: str | os.PathLike[str],
-    light: np.ndarray,
+    light: np.ndarray | list[tuple[str, np.ndarray]],
     *,
     camera_path: str | os.PathLike[str] | None = None,
     size: tuple[int, int] | None = None,
     backend: str = "mitsuba",
     frame: float | None = None,
     field_path: str | os.PathLike[str] | None = None,
+    plain: bool = False,
 ) -> list[Path]:
-    """``shadingrig render``: the rig's toon image under ``light`` as RGBA PNG (and the field as .npy)."""
+    """``shadingrig render``: the rig's toon image under ``light`` as RGBA PNG (and the field as .npy).
+
+    ``light`` is one unit vector, or a list of ``(caption, light)``: with more than one, ``out`` is a contact
+    sheet (:func:`contact_sheet`) of one tile per light, the mesh traced once (once per light where the rig
+    casts shadows). ``plain`` renders the toon without the rig's edits.
+    """
     from shadingrig.render import Camera, gbuffer, load_mesh, render_field, render_tones, tone_rgba
 
     from shadingrig.rigs import check_output_file
 
+    lights = [("", np.asarray(light, np.float64))] if isinstance(light, np.ndarray) else list(light)
+    if not lights:
+        raise ShadingRigError("give the light as --light X,Y,Z or as --azimuth DEG --elevation DEG")
+    if len(lights) > SHEET_MAX:
+        raise ShadingRigError(f"at most {SHEET_MAX} lights on one contact sheet, got {len(lights)}")
     check_output_file(out)
     if field_path is not None:
+        if len(lights) > 1:
+            raise ShadingRigError("--field writes one light's field: give one light, not a sweep or a list")
         check_output_file(field_path, "--field")
     rig = Rig.load(rig_path)
     if rig.mesh_path is None:
@@ -68,6 +135,8 @@ def render_rig(
         raise ShadingRigError(f"{rig_path} is driven by frame: give --frame N")
     if frame is not None and not math.isfinite(frame):
         raise ShadingRigError(f"--frame must be a finite number, got {frame}")
+    if plain:
+        rig = rig.replace(edits=())
     mesh = load_mesh(rig.mesh_path)
     if camera_path is not None:
         camera = load_camera(camera_path)
@@ -76,16 +145,20 @@ def render_rig(
     else:
         w, h = size or (512, 512)
         camera = Camera.framing(mesh, w, h)
-    gb = gbuffer(mesh, camera, backend=backend, light=light if rig.toon.cast_shadows else None)
-    if not gb.mask.any():
-        raise ShadingRigError(f"the camera does not see the mesh {mesh.path}: aim its target at the mesh")
-    tones = render_tones(rig, gb, light, camera, frame)
-    written = [write_bytes_atomic(out, _png_bytes(tone_rgba(rig, tones)))]
+    tiles, gb = [], None
+    for _, L in lights:
+        if gb is None or rig.toon.cast_shadows:
+            gb = gbuffer(mesh, camera, backend=backend, light=L if rig.toon.cast_shadows else None)
+            if not gb.mask.any():
+                raise ShadingRigError(f"the camera does not see the mesh {mesh.path}: aim its target at the mesh")
+        tiles.append(tone_rgba(rig, render_tones(rig, gb, L, camera, frame)))
+    image = tiles[0] if len(tiles) == 1 else contact_sheet(tiles, [c for c, _ in lights])
+    written = [write_bytes_atomic(out, _png_bytes(image))]
     if field_path is not None:
         import io
 
         buf = io.BytesIO()
-        np.save(buf, render_field(rig, gb, light, frame).astype(np.float32))
+        np.save(buf, render_field(rig, gb, lights[0][1], frame).astype(np.float32))
         written.append(write_bytes_atomic(field_path, buf.getvalue()))
     return written
 

@@ -4,7 +4,7 @@ A job is JSON (schema: ``fit/schema/job.schema.json``, shipped as package
 data); every path in it is relative to the job file::
 
     {"mesh": "suzanne.obj",
-     "name": "optional, default the file's stem",
+     "name": "optional: default the file's stem, the mesh's for job.json",
      "up": "Y",
      "camera": {"position": [0, 0, 5], "target": [0, 0, 0], "up": [0, 1, 0],
                 "fov": 35, "width": 256, "height": 256},
@@ -326,6 +326,17 @@ def _fit_problems(max_edits: Any, free: Any, min_iou: Any, backend: Any, seed: A
 # --------------------------------------------------------------------------- loading
 
 
+GENERIC_JOB_STEM = "job"
+"""The stem of the job file every example uses (``paintover`` writes ``DIR/job.json``): it names no character."""
+
+
+def default_job_name(job_path: Path, mesh_path: Path) -> str:
+    """The name of a job whose file gives none: the job file's stem, or the mesh's stem when the file is
+    ``job.json`` (so that the README's loop on ``suzanne.obj`` makes a rig called ``suzanne``, not ``job``)."""
+    stem = Path(job_path).stem
+    return Path(mesh_path).stem if stem == GENERIC_JOB_STEM and Path(mesh_path).stem else stem
+
+
 def deep_merge(base: Any, over: Any) -> Any:
     """``over`` merged over ``base``: objects key by key, recursively; anything else replaced.
 
@@ -531,7 +542,7 @@ def _build_job(data: Mapping[str, Any], path: Path, require_targets: bool) -> Jo
     assert camera is not None
     return Job(
         path=path,
-        name=data.get("name", path.stem),
+        name=data.get("name") or default_job_name(path, mesh_path),
         mesh_path=mesh_path,
         up=up,
         camera=camera,

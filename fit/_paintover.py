@@ -8,6 +8,11 @@ the grey of ``TEMPLATE_GREYS`` (2 tones: shadow 0.3, lit 0.85; 3 tones:
 back as their own tones, so an untouched template is a target that asks for
 the plain toon. Beside them ``job.json`` points its targets at the templates:
 paint over them and run the fit on that file.
+
+Into a folder that already holds paintings (a keyframe added to a painted
+job), only the missing templates are written: a PNG there that differs from
+its template, pixel for pixel, is a painting and is never replaced; one that
+still equals its template is not, and is written again.
 """
 
 from __future__ import annotations
@@ -55,6 +60,19 @@ def plain_tones(job: Job, keyframe: Keyframe, mesh=None, backend: str | None = N
     return tones, np.asarray(g.mask, dtype=bool)
 
 
+def is_template(path: Path, template: np.ndarray) -> bool:
+    """Whether the image at ``path`` is ``template`` pixel for pixel (RGBA); an unreadable file is not."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            if im.size != (template.shape[1], template.shape[0]):
+                return False
+            return bool(np.array_equal(np.asarray(im.convert("RGBA")), template))
+    except (OSError, ValueError, SyntaxError):
+        return False
+
+
 def write_paintover(
     job: Job, out_dir: str | os.PathLike[str], backend: str | None = None, *, overwrite: bool = False
 ) -> list[Path]:
@@ -66,34 +84,34 @@ def write_paintover(
       ``load_job(path, require_targets=False)``).
     - ``out_dir``: the folder, created if needed.
     - ``backend``: G-buffer backend, default ``job.fit_options.backend``.
-    - ``overwrite``: with ``False`` (default) nothing is written when any of
-      the files exists already (it may be a painting).
+    - ``overwrite``: with ``False`` (default) a PNG already in the folder that
+      differs from its template is a painting and is kept (not written, and
+      not in the returned list); with ``True`` every template is written.
 
     **Returns:** the paths written: the PNGs in keyframe order, then ``job.json``.
 
-    ``DIR/job.json`` is the job with every target pointing at its template and
-    the mesh path relative to ``DIR``. Every file is written atomically.
-    Raises ``ShadingRigError`` when a keyframe's camera does not see the mesh,
-    or when files exist and ``overwrite`` is ``False``.
+    ``DIR/job.json`` is the job with every target pointing at its PNG in
+    ``DIR`` (template or painting) and the mesh path relative to ``DIR``.
+    Every file is written atomically. Raises ``ShadingRigError`` when a
+    keyframe's camera does not see the mesh (before anything is written), or
+    when ``DIR/job.json`` is the job file being read and ``overwrite`` is ``False``.
     """
     from ..render import load_mesh
 
     out = check_output_folder(out_dir).resolve()
     pngs = [out / f"{k.name}.png" for k in job.keyframes]
     job_path = out / "job.json"
-    if not overwrite:
-        existing = [p for p in (*pngs, job_path) if p.exists()]
-        if existing:
-            raise ShadingRigError(
-                f"{existing[0]} exists already (it may be a painting): choose an empty folder or overwrite"
-                + (f" ({len(existing)} files would be replaced)" if len(existing) > 1 else "")
-            )
+    if not overwrite and job_path.exists() and job_path.resolve() == Path(job.path).resolve():
+        raise ShadingRigError(
+            f"{job_path} is the job file being read: write the templates to another folder, e.g. -o paint/"
+        )
     mesh = load_mesh(job.mesh_path)
-    images = []
-    for k in job.keyframes:
-        tones, _ = plain_tones(job, k, mesh, backend)
-        images.append(png_bytes(label_rgba(tones, job.tones)))
-    written = [write_bytes_atomic(p, data) for p, data in zip(pngs, images)]
+    images = [label_rgba(plain_tones(job, k, mesh, backend)[0], job.tones) for k in job.keyframes]
+    written = [
+        write_bytes_atomic(p, png_bytes(rgba))
+        for p, rgba in zip(pngs, images)
+        if overwrite or not p.exists() or is_template(p, rgba)
+    ]
     template_job = dataclasses.replace(
         job,
         path=job_path,

@@ -10,12 +10,21 @@ circle and its stability measured (``fit._between``); for jobs with three keys
 or more, each key is left out in turn and the refit scored there
 (``fit._loo``, skipped with ``loo=False`` or the job's ``"fit": {"loo": false}``).
 Both go into the report and the summary (``stability``, ``loo``).
+
+Safe reruns: a fit into a folder that holds an earlier fit first moves that
+fit (``rig.json``, ``summary.json``, ``report.html``, ``report/``) into
+``DIR/history/NNN/`` (001 the oldest), so ``DIR/rig.json`` is always the
+latest and no fit is lost. Targets that all equal their paintover template
+(nothing painted differs from the plain toon) are said so in a warning, and
+with ``allow_unpainted=False`` nothing is fitted. With an ``init`` rig, the
+output keeps the init rig's edit order (edits the fit added come after).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -25,13 +34,14 @@ import numpy as np
 
 from shadingrig import __version__
 from shadingrig.render import gbuffer, load_mesh, render_tones
-from shadingrig.rigs import Rig, ShadingRigError, check_output_folder, write_text_atomic
+from shadingrig.rigs import Edit, Rig, ShadingRigError, check_output_folder, write_text_atomic
 
 from ._between import between_keys, stability_rows
 from ._fit import FitSettings, KeySpec, Painting, Progress, fit_rig
 from ._job import Job, group_keyframes_by_light, load_job
 from ._loo import MIN_KEYS, leave_one_key_out
 from ._metrics import key_metrics
+from ._paintover import plain_tones
 from ._params import check_free
 from ._report import KeyReport, write_report
 from ._targets import check_target, read_target
@@ -51,19 +61,20 @@ def back_facing_fraction(gb) -> float:
     return float(np.mean(d < 0.0))
 
 
-def prepare_keys(job: Job, mesh, warn: Callable[[str], None] | None = None
+def prepare_keys(job: Job, mesh, warn: Callable[[str], None] | None = None, note: Callable[[str], None] | None = None
                  ) -> tuple[list[KeySpec], dict[str, tuple[np.ndarray, np.ndarray]]]:
     """Read every target and check it against its camera's view of the mesh.
 
     **Returns:** the keys (keyframes that share a light grouped into one) and,
     per keyframe, ``(labels, care)``. Raises ``ShadingRigError`` for a target of
     the wrong size, a target with no painted pixel on the mesh, a mesh that
-    misses a camera. ``warn`` is called with a line for a camera that sees the mesh mostly from behind.
+    misses a camera. ``warn`` is called with a line for a camera that sees the mesh mostly from behind,
+    ``note`` with a line for a target at a whole multiple of its camera's size (area-downsampled).
     """
     per_frame: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for kf in job.keyframes:
         cam = kf.camera
-        labels = read_target(kf.target_path, cam.width, cam.height, job.tones, job.palette)
+        labels = read_target(kf.target_path, cam.width, cam.height, job.tones, job.palette, note=note)
         gb = gbuffer(mesh, cam, job.fit_options.backend)
         if not gb.mask.any():
             raise ShadingRigError(
@@ -82,6 +93,99 @@ def prepare_keys(job: Job, mesh, warn: Callable[[str], None] | None = None
         paintings = tuple(Painting(job.keyframes[i].name, job.keyframes[i].camera, per_frame[job.keyframes[i].name][0]) for i in group)
         keys.append(KeySpec(name=first.name, light=np.asarray(first.light), paintings=paintings, frame=first.frame))
     return keys, per_frame
+
+
+def painted_pixels(job: Job, mesh, per_frame: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, int]:
+    """Per keyframe, the cared-for mesh pixels whose painted tone differs from the plain toon's there.
+
+    The plain toon is the paintover template's (``fit._paintover.plain_tones``: no edits, outlines off), so
+    an untouched template counts 0 everywhere: there is nothing for a fit to do.
+    """
+    out = {}
+    for kf in job.keyframes:
+        labels, care = per_frame[kf.name]
+        plain, _ = plain_tones(job, kf, mesh)
+        out[kf.name] = int(np.count_nonzero(care & (labels != plain)))
+    return out
+
+
+UNPAINTED = ("nothing painted differs from the plain toon: {targets} still show the paintover template as rendered; "
+             "paint over them (dark = shadow, light = lit) and fit again")
+"""The warning of a fit whose targets are all untouched templates (``{targets}``: the files)."""
+
+
+def unpainted_warning(job: Job) -> str:
+    """The warning for a job whose every target equals its template (``UNPAINTED``)."""
+    names = [Path(kf.target_path).name for kf in job.keyframes if kf.target_path is not None]
+    shown = ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
+    return UNPAINTED.format(targets=f"the target {shown}" if len(names) == 1 else f"the targets {shown}")
+
+
+FIT_OUTPUTS: tuple[str, ...] = ("rig.json", "summary.json", "report.html", "report")
+"""What one fit writes into its folder; an earlier fit's are moved to ``DIR/history/NNN/`` before a new fit writes."""
+
+HISTORY = "history"
+
+
+def keep_earlier_fit(out: Path) -> Path | None:
+    """Move an earlier fit in ``out`` to ``out/history/NNN/`` (the next free number from 001) and return it.
+
+    ``rig.json`` is saved again in its new place (its mesh path stays right relative to the file), and the
+    ``rig``/``report`` paths of ``summary.json`` follow it; a file that cannot be read as such is moved as it is.
+    Returns ``None`` when ``out`` holds no earlier fit.
+    """
+    present = [n for n in FIT_OUTPUTS if (out / n).exists() or (out / n).is_symlink()]
+    if not present:
+        return None
+    hist = out / HISTORY
+    taken = [int(p.name) for p in hist.iterdir() if re.fullmatch(r"\d{3,}", p.name)] if hist.is_dir() else []
+    number = max(taken, default=0) + 1
+    dest = hist / f"{number:03d}"
+    dest.mkdir(parents=True, exist_ok=False)
+    for n in present:
+        src = out / n
+        if n == "rig.json":
+            try:
+                Rig.load(src).save(dest / n)
+                src.unlink()
+                continue
+            except (ShadingRigError, OSError):
+                pass
+        if n == "summary.json":
+            try:
+                data = json.loads(src.read_text(encoding="utf-8"))
+                for k in ("rig", "report"):
+                    if isinstance(data.get(k), str):
+                        data[k] = str(dest / Path(data[k]).name)
+                write_text_atomic(dest / n, json.dumps(data, indent=2) + "\n")
+                src.unlink()
+                continue
+            except (OSError, ValueError, AttributeError):
+                pass
+        os.replace(src, dest / n)
+    return dest
+
+
+def in_init_order(edits: tuple[Edit, ...], init: Rig) -> tuple[Edit, ...]:
+    """The fitted edits in the order of the ``init`` rig's (those the fit added after, in their order), each
+    edit that came from the init rig keeping whether its file said ``locked`` (``Edit.locked_stated``)."""
+    order = {e.name: i for i, e in enumerate(init.edits)}
+    given = {e.name: e for e in init.edits}
+    ranked = sorted(enumerate(edits), key=lambda ie: (order.get(ie[1].name, len(order)), ie[0]))
+    out = []
+    for _, e in ranked:
+        g = given.get(e.name)
+        if g is not None and g.locked == e.locked and g.locked_stated and not e.locked_stated:
+            e = e.replace(locked_stated=True)
+        out.append(e)
+    return tuple(out)
+
+
+def check_rig_name(name: str, what: str = "--name") -> str:
+    """A rig name as a job's ``name`` may be (one line of 1 to 256 printable characters), else ``ShadingRigError``."""
+    if not isinstance(name, str) or not name.strip() or len(name) > 256 or re.search(r"[\x00-\x1f\x7f]", name):
+        raise ShadingRigError(f"{what} must be one line of 1 to 256 printable characters, got {name!r}")
+    return name
 
 
 def settings_from_job(job: Job) -> FitSettings:
@@ -115,6 +219,8 @@ def run_job(
     min_iou: float | None = None,
     progress: Progress | None = None,
     loo: bool | None = None,
+    name: str | None = None,
+    allow_unpainted: bool = True,
 ) -> dict[str, Any]:
     """Fit one job and write ``DIR/rig.json``, ``DIR/report.html`` (and its PNGs), ``DIR/summary.json``.
 
@@ -129,35 +235,56 @@ def run_job(
     - ``progress``: called with the fit's events (and ``"loo"``/``"loo_result"``, ``fit._loo``).
     - ``loo``: ``False`` skips leave-one-key-out (default: the job's
       ``fit.loo``, true); it runs only for jobs with 3 keys or more.
+    - ``name``: the rig's name (default: the job's ``name``).
+    - ``allow_unpainted``: with ``False``, a job whose every target equals its
+      paintover template is not fitted: the summary says ``unpainted`` and
+      ``ok`` false, and nothing is written. Either way it is a warning.
+
+    An earlier fit in ``out_dir`` is moved to ``out_dir/history/NNN/`` first
+    (the summary's ``earlier``).
 
     **Returns:** the summary: ``ok`` (every key reached ``min_iou``; leave-one-key-out
     does not change it), per-key metrics, ``stability`` (per pair of neighbouring
     keys: the fraction of mesh pixels whose tone changes more than once over 17
     lights from one key to the other, for the rig and the plain toon), ``loo`` (per
-    key: the refit without it, scored at its light; ``None`` when not run), times, paths.
+    key: the refit without it, scored at its light; ``None`` when not run), ``warnings``,
+    ``notes``, ``unpainted``, ``earlier`` (where an earlier fit was kept, or ``None``), times, paths.
     """
     t_start = time.perf_counter()
     job = job_path if isinstance(job_path, Job) else load_job(job_path, overrides)
     out = check_output_folder(out_dir)
+    rig_name = job.name if name is None else name
+    check_rig_name(rig_name)
     mesh = load_mesh(job.mesh_path)
     warnings: list[str] = []
+    notes: list[str] = []
 
     def warn(msg: str) -> None:
         warnings.append(msg)
         if progress:
             progress({"event": "warning", "message": msg})
 
-    keys, per_frame = prepare_keys(job, mesh, warn)
+    keys, per_frame = prepare_keys(job, mesh, warn, notes.append)
     init_rig = Rig.load(init) if isinstance(init, (str, os.PathLike)) else init
     settings = settings_from_job(job)
     threshold = job.fit_options.min_iou if min_iou is None else float(min_iou)
     if not 0.0 <= threshold <= 1.0:
         raise ShadingRigError(f"--min-iou must be in [0, 1], got {threshold}")
     run_loo = loo_from_job(job, loo) and len(keys) >= MIN_KEYS
+    unpainted = not any(painted_pixels(job, mesh, per_frame).values())
+    if unpainted:
+        warn(unpainted_warning(job))
+        if not allow_unpainted:
+            return {"name": rig_name, "ok": False, "unpainted": True, "keys": [], "edits": 0, "stability": [],
+                    "loo": None, "warnings": warnings, "notes": notes, "earlier": None,
+                    "seconds": round(time.perf_counter() - t_start, 3), "fit_seconds": 0.0, "loo_seconds": 0.0,
+                    "rig": None, "report": None}
 
-    outcome = fit_rig(mesh, keys, job.toon, up=job.up, settings=settings, init=init_rig, name=job.name, progress=progress)
+    outcome = fit_rig(mesh, keys, job.toon, up=job.up, settings=settings, init=init_rig, name=rig_name, progress=progress)
     fit_seconds = time.perf_counter() - t_start
     rig = outcome.rig
+    if init_rig is not None:
+        rig = rig.replace(edits=in_init_order(rig.edits, init_rig))
 
     # score the hard model as saved, at every keyframe
     plain_rig = rig.replace(edits=())
@@ -234,9 +361,10 @@ def run_job(
     }
     rig = rig.replace(fit=fit_block)
     out.mkdir(parents=True, exist_ok=True)
+    earlier = keep_earlier_fit(out)
     rig_path = rig.save(out / "rig.json")
     summary_table = {
-        "name": job.name,
+        "name": rig_name,
         "edits": len(rig.edits),
         "fit time (s)": round(fit_seconds, 2),
         "min IoU": threshold,
@@ -246,13 +374,16 @@ def run_job(
         summary_table["leave-one-key-out time (s)"] = round(loo_seconds, 2)
     report_path = write_report(out, reports, summary_table, pairs=pairs, loo=loo_rows, between_note=between_note)
     summary = {
-        "name": job.name,
+        "name": rig_name,
         "ok": all(r["ok"] for r in key_rows),
+        "unpainted": unpainted,
         "keys": key_rows,
         "edits": len(rig.edits),
         "stability": stability,
         "loo": loo_rows,
         "warnings": warnings,
+        "notes": notes,
+        "earlier": None if earlier is None else str(earlier),
         "seconds": round(time.perf_counter() - t_start, 3),
         "fit_seconds": round(fit_seconds, 3),
         "loo_seconds": round(loo_seconds, 3),

@@ -16,13 +16,20 @@ nearest colour (Euclidean in RGB; ties go to the darker tone).
 
 The greys of :data:`TEMPLATE_GREYS` (what ``shadingrig paintover`` writes)
 read back as their own tones.
+
+A painting at an integer multiple ``k`` of the camera's size (``k W × k H``,
+what a paint tool gives back from a template upscaled for painting) is
+area-downsampled to the camera's size before it is classified: each output
+pixel's alpha is the mean alpha of its ``k × k`` block, and its colour the
+alpha-weighted mean colour there (colour under transparent pixels does not
+count), for ``k`` up to :data:`MULTIPLE_MAX`. Any other size is refused.
 """
 
 from __future__ import annotations
 
 import io
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +48,11 @@ Palette = Mapping[str, Sequence[float | int] | np.ndarray]
 TONE_NAMES: dict[int, tuple[str, ...]] = {2: ("shadow", "lit"), 3: ("shadow", "lit", "highlight")}
 """Tone names for 2 and 3 tones, in label order (0, 1, 2)."""
 
+MULTIPLE_MAX = 8
+"""The largest whole multiple of the camera's size a painting may have (it is area-downsampled); larger
+ones are refused from the header, like any other size (an 8000² painting for a 64² camera is not a template
+upscaled for painting)."""
+
 TEMPLATE_GREYS: dict[int, tuple[float, ...]] = {2: (0.3, 0.85), 3: (0.15, 0.5, 0.9)}
 """Grey level (0–1) of each tone in templates and label PNGs; each reads back as its own tone."""
 
@@ -49,12 +61,43 @@ def _where(path: str | os.PathLike[str]) -> str:
     return str(path)
 
 
-def _pixels(path: str | os.PathLike[str], size: tuple[int, int] | None = None
+def size_multiple(image_size: tuple[int, int], size: tuple[int, int]) -> int | None:
+    """The whole ``k`` in ``[1, MULTIPLE_MAX]`` with ``image_size == (k W, k H)`` for ``size == (W, H)``, else ``None``."""
+    (w, h), (cw, ch) = (int(x) for x in image_size), (int(x) for x in size)
+    if cw <= 0 or ch <= 0 or w % cw or h % ch or w // cw != h // ch or not 1 <= w // cw <= MULTIPLE_MAX:
+        return None
+    return w // cw
+
+
+def area_downsample(
+    rgb: Float[np.ndarray, "H W 3"], alpha: Float[np.ndarray, "H W"] | None, k: int
+) -> tuple[Float[np.ndarray, "h w 3"], Float[np.ndarray, "h w"] | None]:
+    """Box-filter an image by the whole factor ``k`` (``H`` and ``W`` multiples of ``k``).
+
+    ``alpha' = mean(alpha)`` over each ``k × k`` block and ``rgb' = Σ alpha·rgb / Σ alpha`` there (the plain
+    mean where a block is fully transparent), so the colour under transparent pixels does not bleed in.
+    """
+    if k == 1:
+        return rgb, alpha
+    h, w = rgb.shape[0] // k, rgb.shape[1] // k
+    blocks = rgb.reshape(h, k, w, k, 3)
+    if alpha is None:
+        return blocks.mean(axis=(1, 3)), None
+    a = alpha.reshape(h, k, w, k)
+    total = a.sum(axis=(1, 3))
+    weighted = (blocks * a[..., None]).sum(axis=(1, 3))
+    mean = np.where(total[..., None] > 0, weighted / np.maximum(total, 1e-300)[..., None], blocks.mean(axis=(1, 3)))
+    return mean, total / (k * k)
+
+
+def _pixels(path: str | os.PathLike[str], size: tuple[int, int] | None = None, *, multiples: bool = False
             ) -> tuple[Float[np.ndarray, "H W 3"], Float[np.ndarray, "H W"] | None, tuple[int, int]]:
-    """Open an image: RGB in [0, 1], alpha in [0, 1] or ``None``, and ``(width, height)``.
+    """Open an image: RGB in [0, 1], alpha in [0, 1] or ``None``, and its ``(width, height)`` as stored.
 
     With ``size``, an image of another size is refused from its header, before its pixels are decoded
     (a decompression bomb or an 8000² painting costs nothing); images past ``IMAGE_SIDE_MAX`` a side always are.
+    With ``multiples``, an image at a whole multiple of ``size`` is accepted and area-downsampled to ``size``
+    (:func:`area_downsample`).
     """
     from PIL import Image, UnidentifiedImageError
 
@@ -65,11 +108,15 @@ def _pixels(path: str | os.PathLike[str], size: tuple[int, int] | None = None
     try:
         with Image.open(p) as img:
             w, h = img.size
+            k = 1
             if size is not None and (w, h) != tuple(int(x) for x in size):
-                raise ShadingRigError(
-                    f"{name} is {w}×{h} but the camera is {size[0]}×{size[1]}: "
-                    "render the template with `shadingrig paintover` or resize"
-                )
+                k = size_multiple((w, h), size) if multiples else None
+                if k is None:
+                    also = f" (or 2× to {MULTIPLE_MAX}× that)" if multiples else ""
+                    raise ShadingRigError(
+                        f"{name} is {w}×{h} but the camera is {size[0]}×{size[1]}{also}: "
+                        "render the template with `shadingrig paintover` or resize"
+                    )
             if max(w, h) > IMAGE_SIDE_MAX:
                 raise ShadingRigError(f"{name} is {w}×{h}: images are at most {IMAGE_SIDE_MAX} pixels a side")
             img.load()
@@ -86,6 +133,7 @@ def _pixels(path: str | os.PathLike[str], size: tuple[int, int] | None = None
                 has_alpha = mode in ("RGBA", "LA", "PA", "La", "RGBa") or "transparency" in img.info
                 a = np.asarray(img.convert("RGBA" if has_alpha else "RGB"), dtype=np.float64) / 255.0
                 rgb, alpha = a[..., :3], (a[..., 3] if has_alpha else None)
+            rgb, alpha = area_downsample(rgb, alpha, k)
     except ShadingRigError:
         raise
     except UnidentifiedImageError:
@@ -146,6 +194,7 @@ def read_target(
     height: int,
     tones: int = 2,
     palette: Palette | None = None,
+    note: Callable[[str], None] | None = None,
 ) -> Int8[np.ndarray, "H W"]:
     """Read a painted target as tone labels (−1 not cared, 0 shadow, 1 lit, 2 highlight).
 
@@ -155,8 +204,9 @@ def read_target(
     cared for.
 
     **Arguments:** ``path``; ``width``, ``height`` the camera's size in
-    pixels, which the image must have; ``tones`` 2 or 3; ``palette`` tone
-    name → ``(r, g, b)`` in [0, 1], or ``None``.
+    pixels, which the image must have, or a whole multiple of (area-downsampled,
+    module doc); ``tones`` 2 or 3; ``palette`` tone name → ``(r, g, b)`` in
+    [0, 1], or ``None``; ``note`` called with one line when the image was downsampled.
 
     **Returns:** int8 labels ``(height, width)``, row 0 the top of the image.
 
@@ -164,7 +214,10 @@ def read_target(
     image, unreadable, of another size, or when the palette lacks a colour.
     """
     name = _where(path)
-    rgb, alpha, _ = _pixels(path, (int(width), int(height)))
+    rgb, alpha, (w, h) = _pixels(path, (int(width), int(height)), multiples=True)
+    if note is not None and (w, h) != (int(width), int(height)):
+        note(f"{name} is {w}×{h}, {w // int(width)}× the camera's {width}×{height}: area-downsampled to "
+             f"{width}×{height} before reading its tones")
     return labels_from_rgb(rgb, alpha, tones, palette, name)
 
 

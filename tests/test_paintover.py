@@ -85,7 +85,7 @@ def test_template_job_closes_the_loop(tmp_path: Path):
     assert d["mesh"] == "../suzanne.obj"
     assert [k["target"] for k in d["keyframes"]] == ["key_left.png", "key_side.png"]
     again = load_job(out / "job.json")  # targets now exist
-    assert again.name == job.name == "job"
+    assert again.name == job.name == "suzanne"  # a job.json without a name: the mesh's stem
     assert again.fit_options == job.fit_options
     assert again.camera == job.camera
     assert [k.camera for k in again.keyframes] == [k.camera for k in job.keyframes]
@@ -122,13 +122,14 @@ def test_mesh_out_of_view(tmp_path: Path):
     assert not (tmp_path / "out" / "front.png").exists()  # nothing half-written
 
 
-def test_existing_files_are_not_overwritten(tmp_path: Path):
+def test_paintings_are_kept_and_the_missing_templates_written(tmp_path: Path):
     job = load_job(_job(tmp_path), require_targets=False)
     out = tmp_path / "paint"
     out.mkdir()
     (out / "key_side.png").write_bytes(b"my painting")
-    with pytest.raises(ShadingRigError, match=r"key_side.png exists already \(it may be a painting\)"):
-        write_paintover(job, out, backend="embree")
-    assert (out / "key_side.png").read_bytes() == b"my painting"
+    written = write_paintover(job, out, backend="embree")
+    assert written == [(out / "key_left.png").resolve(), (out / "job.json").resolve()]
+    assert (out / "key_side.png").read_bytes() == b"my painting"  # anything that is not its template is a painting
+    assert json.loads((out / "job.json").read_text())["keyframes"][1]["target"] == "key_side.png"
     write_paintover(job, out, backend="embree", overwrite=True)
     assert Image.open(out / "key_side.png").size == (48, 40)

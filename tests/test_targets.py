@@ -122,7 +122,8 @@ def test_wrong_size_message(tmp_path: Path):
     with pytest.raises(ShadingRigError) as e:
         read_target(p, 256, 256)
     assert str(e.value) == (
-        f"{p} is 300×200 but the camera is 256×256: render the template with `shadingrig paintover` or resize"
+        f"{p} is 300×200 but the camera is 256×256 (or 2× to 8× that): render the template with `shadingrig paintover` "
+        "or resize"
     )
 
 

@@ -84,13 +84,18 @@ def key_blend_plan(lights: Any, edit_name: str) -> dict[str, Any]:
         raise ShadingRigError(f"edit {edit_name!r}: {e}") from None
 
 
-def export_rig(rig: Rig, to: str, out_dir: str | os.PathLike[str], **options: Any) -> list[Path]:
+def export_rig(rig: Rig, to: str, out_dir: str | os.PathLike[str], *, name: str | None = None, **options: Any) -> list[Path]:
     """Export ``rig`` with the exporter named ``to`` into the folder ``out_dir`` (created).
 
-    **Returns:** the paths written.
+    ``name`` (``export --name``) replaces the rig's name for this export: what the files, prims and
+    shaders are named after (``rig_name``). **Returns:** the paths written.
     """
     if to not in EXPORTERS:
         raise ShadingRigError(f"unknown export target {to!r}: choose one of {', '.join(EXPORTERS)}")
+    if name is not None:
+        if not name.strip():
+            raise ShadingRigError("--name must not be empty: give the name to export the rig under")
+        rig = rig.replace(name=name)
     from .._schema import validate_rig
 
     validate_rig(rig, source=f"export {to}")  # an exporter is given only a rig that a rig file could hold
