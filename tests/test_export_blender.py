@@ -441,20 +441,23 @@ REOPEN = textwrap.dedent(
     tree = mat.node_tree
     res["material"] = mat.name
     res["groups"] = sorted(n.node_tree.name for n in tree.nodes if n.type == "GROUP")
-    drivers = tree.animation_data.drivers
+    # the drivers: the material's (sun, toon parameters) and each edit group's (its empties)
+    drivers = [d for t in [tree, *bpy.data.node_groups] if t.animation_data for d in t.animation_data.drivers]
     res["drivers"] = len(drivers)
     res["driver_types"] = sorted({d.driver.type for d in drivers})
     res["variable_types"] = sorted({v.type for d in drivers for v in d.driver.variables})
     res["drivers_valid"] = all(d.driver.is_valid for d in drivers)
 
-    def node_vec(prefix):
-        return [tree.nodes[f"{prefix} {c}"].outputs[0].default_value for c in "xyz"]
+    def node_vec(prefix, t=tree):
+        return [t.nodes[f"{prefix} {c}"].outputs[0].default_value for c in "xyz"]
+
+    cheek_tree = bpy.data.node_groups[f"ShadingRig {mat.name}: edit cheek"]
 
     sun = scene.objects["ShadingRig Sun"]
     bpy.context.view_layer.update()
     res["sun_before"] = [node_vec("sun +Z"), list(sun.matrix_world.col[2][:3])]
-    sun.rotation_mode = "QUATERNION"
-    sun.rotation_quaternion = Vector((0.2, -0.9, 0.4)).normalized().to_track_quat("Z", "Y")
+    res["sun_mode"] = sun.rotation_mode
+    sun.rotation_euler = Vector((0.2, -0.9, 0.4)).normalized().to_track_quat("Z", "Y").to_euler("XYZ")
     bpy.context.view_layer.update()
     res["sun_after"] = [node_vec("sun +Z"), list(sun.matrix_world.col[2][:3])]
     # an artist moves a locator (rig space: the empty's location, parented to the mesh) and changes a value
@@ -464,9 +467,9 @@ REOPEN = textwrap.dedent(
     cheek["gain"] = 0.7
     rig["shadow_threshold"] = 0.05
     bpy.context.view_layer.update()
-    res["cheek_node"] = node_vec("cheek k0 position")
+    res["cheek_node"] = node_vec("cheek k0 position", cheek_tree)
     res["cheek_world"] = list(cheek.matrix_world.translation)
-    res["gain_node"] = tree.nodes["cheek k0 gain"].outputs[0].default_value
+    res["gain_node"] = cheek_tree.nodes["cheek k0 gain"].outputs[0].default_value
     sr.write_rig(cheek, out)
     # the add-on's operators, as Preferences > Add-ons would register them
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -494,7 +497,10 @@ def test_reopened_file_follows_the_sun_and_writes_back(built):
         assert objs[name] == ["EMPTY", "suzanne test"], name
     assert objs["ShadingRig Sun"][0] == "LIGHT" and objs["ShadingRig Camera"][0] == "CAMERA"
     assert res["custom_normals"] is True  # Suzanne's own normals are kept
-    assert res["material"] == "suzanne test ShadingRig" and res["groups"] == ["ShadingRig Edit v2"] * 4
+    assert res["material"] == "suzanne test ShadingRig" and res["groups"] == [
+        "ShadingRig Toon Bands v2", *(f"ShadingRig suzanne test ShadingRig: edit {e}" for e in ("brow", "cheek", "glint", "rim")),
+        "ShadingRig suzanne test ShadingRig: field"]
+    assert res["sun_mode"] == "XYZ"
     assert res["drivers"] > 60 and res["driver_types"] == ["SUM"] and res["variable_types"] == ["SINGLE_PROP"]
     assert res["drivers_valid"]
     # the drivers follow the sun after the reopen
@@ -723,16 +729,17 @@ REOPEN_V2 = textwrap.dedent(
     res["interpolation"] = rig["interpolation"]
     res["has_kappa"] = "kappa" in rig.keys()
     tree = rig.data.materials[0].node_tree
-    drivers = tree.animation_data.drivers
+    trees = [tree, *bpy.data.node_groups]
+    drivers = [d for t in trees if t.animation_data for d in t.animation_data.drivers]
     res["drivers"] = len(drivers)
     res["driver_types"] = sorted({d.driver.type for d in drivers})
     res["variable_types"] = sorted({v.type for d in drivers for v in d.driver.variables})
     res["drivers_valid"] = all(d.driver.is_valid for d in drivers)
     res["scripted"] = [d.data_path for d in drivers if d.driver.type == "SCRIPTED"]
-    res["script_nodes"] = [n.name for n in tree.nodes if n.type == "SCRIPT"]
+    res["script_nodes"] = [n.name for t in trees for n in t.nodes if n.type == "SCRIPT"]
     res["nodes"] = len(tree.nodes)
-    res["groups"] = sorted(n.node_tree.name for n in tree.nodes if n.type == "GROUP")
-    res["group_drivers"] = sum(len(g.animation_data.drivers) for g in bpy.data.node_groups if g.animation_data)
+    res["groups"] = sorted(n.node_tree.name for t in trees for n in t.nodes if n.type == "GROUP")
+    res["group_drivers"] = {g.name: len(g.animation_data.drivers) for g in bpy.data.node_groups if g.animation_data}
     res["read_errors"] = errors
     print("RESULT " + json.dumps(res))
     '''
@@ -785,7 +792,13 @@ def test_v2_file_has_only_sum_drivers_and_writes_back_version_2(built_v2):
         f"ShadingRig Key Blend v2 ({k} keys)" for k in (2, 3, 4, 5)]
     assert sorted(g for g in groups if g.startswith("ShadingRig Weights")) == [
         f"ShadingRig Weights suzanne v2 ShadingRig: {e}" for e in ("brow", "glint", "patch", "rim")]
-    assert len(groups) == 13 and res["group_drivers"] == 0  # the plans are constants; every driver feeds the material
+    mat = "suzanne v2 ShadingRig"
+    edit_groups = {f"ShadingRig {mat}: edit {e}" for e in ("brow", "glint", "patch", "rim", "cheek")}
+    assert {g for g in groups if ": edit " in g} == edit_groups
+    assert f"ShadingRig {mat}: field" in groups and "ShadingRig Toon Bands v2" in groups
+    assert len(groups) == 13 + 5 + 2
+    # the plans are constants: only the edits' own groups hold drivers (their empties' values), every one of them
+    assert set(res["group_drivers"]) == edit_groups and min(res["group_drivers"].values()) >= 12
     # the add-on reads versions 1 and 2 by MODEL.md's rules
     err = res["read_errors"]
     assert 'interpolation.kind "linear" is a version 2 rule' in err["v1_linear"]
@@ -798,3 +811,195 @@ def test_v2_file_has_only_sum_drivers_and_writes_back_version_2(built_v2):
     assert d["version"] == 2 and d["interpolation"] == {"kind": "linear"}
     back = Rig.load(built_v2["tmp"] / "back.json")
     assert back.replace(mesh_path=None) == built_v2["rig"].replace(mesh_path=None)
+
+
+# ------------------------------------------------------------------ a clean scene (issue 11)
+def test_export_writes_the_jobs_camera_beside_the_rig(tmp_path):
+    """The camera of the job the rig was fitted to (its fit record's job) travels with the folder; a
+    camera given wins; a fit record whose job has gone, or no fit record, writes none."""
+    from shadingrig.render import Camera, load_mesh
+
+    rig = Rig.load(suzanne_rig(tmp_path / "rig.json"))
+    cam = camera(load_mesh(MESHES / "suzanne.obj"), 96)
+    job = tmp_path / "job.json"
+    job.write_text(json.dumps({"mesh": "suzanne.obj", "camera": cam.to_dict(), "keyframes": []}))
+    paths = export_rig(rig.replace(fit={"job": str(job)}), "blender", tmp_path / "out")
+    side = tmp_path / "out" / "suzanne_test.camera.json"
+    assert side in paths and Camera.from_dict(json.loads(side.read_text())) == cam
+    other = cam.with_size(64, 48)
+    (tmp_path / "cam.json").write_text(json.dumps(other.to_dict()))
+    from shadingrig.rigs.export._blender import export_blender
+
+    export_blender(rig.replace(fit={"job": str(job)}), tmp_path / "given", camera=tmp_path / "cam.json")
+    assert Camera.from_dict(json.loads((tmp_path / "given" / "suzanne_test.camera.json").read_text())) == other
+    gone = export_rig(rig.replace(fit={"job": str(tmp_path / "moved_away.json")}), "blender", tmp_path / "gone")
+    assert not any(p.name.endswith(".camera.json") for p in gone)
+
+
+def test_no_bpy_python_says_what_to_install(tmp_path, monkeypatch):
+    from shadingrig.rigs._errors import ShadingRigError
+    from shadingrig.rigs.export import _blender
+
+    rig = Rig.load(suzanne_rig(tmp_path / "rig.json"))
+    monkeypatch.delenv(_blender.BPY_PYTHON_ENV, raising=False)
+    monkeypatch.setattr(_blender, "bpy_python", lambda explicit=None: None)
+    with pytest.raises(ShadingRigError) as e:
+        export_rig(rig, "blender", tmp_path / "out", build_blend=True)
+    msg = str(e.value)
+    assert "\n" not in msg and f"pip install bpy=={_blender.BPY_VERSION}" in msg and "SHADINGRIG_BPY_PYTHON" in msg
+    assert "blender -b -P shadingrig_blender.py" in msg and "tests/run.sh" not in msg
+    run_sh = (REPO / "tests" / "run.sh").read_text()
+    assert f"bpy_version={_blender.BPY_VERSION}" in run_sh  # the version the tests install is the one named
+
+
+def test_blender_docs_show_the_cli():
+    """docs/blender.md shows the command line's --blend, as `shadingrig export --help` lists it."""
+    import sys
+
+    entry = Path(sys.executable).parent / "shadingrig"  # the installed entry point, as a user runs it
+    help_text = subprocess.run([str(entry), "export", "--help"], capture_output=True, text=True, timeout=120,
+                               env={**os.environ, "COLUMNS": "200"}).stdout
+    assert "--blend" in help_text and "--to" in help_text
+    docs = (REPO / "docs" / "blender.md").read_text()
+    assert "shadingrig export rig.json --to blender -o DIR --blend" in docs
+    assert "build_blend=True` (Python API" not in docs
+
+
+CLEAN = textwrap.dedent(
+    r'''
+import json, sys
+import bpy
+import numpy as np
+from mathutils import Vector
+
+blend, = sys.argv[sys.argv.index("--") + 1:]
+bpy.ops.wm.open_mainfile(filepath=blend, load_ui=False)
+scene = bpy.context.scene
+dg = bpy.context.evaluated_depsgraph_get()
+res = {}
+rig = [o for o in scene.objects if "shadingrig" in o.keys()][0]
+tree = rig.data.materials[0].node_tree
+
+
+def tree_info(t):
+    nodes = [n for n in t.nodes if n.type != "FRAME"]
+    frames = [n for n in t.nodes if n.type == "FRAME"]
+    locs = [tuple(round(c, 3) for c in n.location_absolute) for n in nodes]
+    return {"nodes": len(nodes), "frames": sorted(f.label for f in frames),
+            "unframed": sorted(n.name for n in nodes if n.parent is None),
+            "distinct_locations": len(set(locs)) == len(locs),
+            "groups": sorted(n.node_tree.name for n in nodes if n.type == "GROUP"),
+            "drivers": len(t.animation_data.drivers) if t.animation_data else 0}
+
+
+res["material"] = tree_info(tree)
+res["node_groups"] = {g.name: tree_info(g) for g in bpy.data.node_groups}
+sun = scene.objects["ShadingRig Sun"]
+res["sun"] = [sun.rotation_mode, list(sun.matrix_world.col[2][:3])]
+res["camera"] = None if scene.camera is None else [scene.camera.name, scene.camera.data.type]
+res["resolution"] = [scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage]
+res["mesh_path"] = rig["mesh_path"]
+res["mesh_path_abs"] = bpy.path.abspath(rig["mesh_path"])
+emps = {}
+ev_mesh = rig.evaluated_get(dg)
+for o in scene.objects:
+    if o.type == "EMPTY" and "edit_index" in o.keys():
+        ui = o.id_properties_ui("gain").as_dict()
+        defaults = {p: o.id_properties_ui(p).as_dict().get("default") for p in ("gain", "size", "sharpness", "normal_smoothing", "radius")}
+        mark = scene.objects[o.name + " surface"]
+        line = scene.objects[o.name + " line"]
+        mw = mark.matrix_world.translation
+        ok, loc, nrm, idx = ev_mesh.closest_point_on_mesh(rig.matrix_world.inverted() @ mw)
+        lm = line.evaluated_get(dg).to_mesh()
+        verts = [list(line.matrix_world @ v.co) for v in lm.vertices]
+        emps[o.name] = {"show_name": o.show_name, "defaults": defaults,
+                        "locator": list(o.matrix_world.translation), "surface": list(mw),
+                        "surface_gap": (rig.matrix_world @ loc - mw).length, "line": verts,
+                        "hide_render": [mark.hide_render, line.hide_render]}
+res["empties"] = emps
+toon_defaults = {p: rig.id_properties_ui(p).as_dict().get("default") for p in ("shadow_threshold", "base_color", "shade_intensity")}
+res["toon_defaults"] = toon_defaults
+print("RESULT " + json.dumps(res))
+    '''
+)
+
+
+@pytest.fixture(scope="module")
+def clean_scene(tmp_path_factory):
+    """The Suzanne rig exported as the CLI's `--blend` does, from a rig whose fit record names its job
+    (with a camera), and the saved .blend inspected in Blender."""
+    bpy_python()
+    from shadingrig.render import load_mesh
+
+    tmp = tmp_path_factory.mktemp("blender_clean")
+    rig = Rig.load(suzanne_rig(tmp / "rig.json"))
+    cam = camera(load_mesh(MESHES / "suzanne.obj"), 96).with_size(120, 90)
+    (tmp / "job.json").write_text(json.dumps({"camera": cam.to_dict()}))
+    paths = export_rig(rig.replace(fit={"job": str(tmp / "job.json")}), "blender", tmp / "out", build_blend=True,
+                       python=bpy_python())
+    blend = paths[-1]
+    (tmp / "look.py").write_text(CLEAN)
+    proc = run_bpy([tmp / "look.py", "--", blend])
+    res = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("RESULT "))[7:])
+    return {"res": res, "rig": rig, "camera": cam, "blend": blend}
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_blender_material_is_grouped_framed_and_laid_out(clean_scene):
+    res, rig = clean_scene["res"], clean_scene["rig"]
+    mat = res["material"]
+    material = "suzanne test ShadingRig"
+    edits = [e.name for e in rig.edits]
+    assert mat["groups"] == sorted(["ShadingRig Toon Bands v2", f"ShadingRig {material}: field",
+                                    *(f"ShadingRig {material}: edit {e}" for e in edits)])
+    assert mat["nodes"] <= 40 and mat["unframed"] == [] and mat["distinct_locations"]  # not ~460 loose nodes
+    assert len(mat["frames"]) == 6 and "edits: one group each" in mat["frames"]
+    groups = res["node_groups"]
+    for e in edits:
+        g = groups[f"ShadingRig {material}: edit {e}"]
+        assert g["unframed"] == ["Group Input"] and g["distinct_locations"], e
+        assert f"{e}: push B (MODEL.md steps 1-9)" in g["frames"] and f"{e}: key 0" in g["frames"]
+        assert g["drivers"] >= 16 and g["groups"][-1] == "ShadingRig Edit v2"
+    assert "key blend: spherical-Gaussian" in groups[f"ShadingRig {material}: edit rim"]["frames"]
+    assert all(g["distinct_locations"] for g in groups.values())
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_blender_scene_camera_sun_paths_and_defaults(clean_scene):
+    res, cam, rig = clean_scene["res"], clean_scene["camera"], clean_scene["rig"]
+    # the job's camera, and its size as the render size
+    assert res["camera"] == ["ShadingRig Camera", "PERSP"] and res["resolution"] == [cam.width, cam.height, 100]
+    # the sun turns by Euler angles, its +Z the first key's light (through the Y-up object)
+    mode, z = res["sun"]
+    L = rig.edits[0].keys[0].light
+    assert mode == "XYZ"
+    np.testing.assert_allclose(z, [L[0], -L[2], L[1]], atol=1e-6)
+    # the mesh path relative to the .blend, resolving to the copied mesh
+    assert res["mesh_path"] == "//suzanne.obj"
+    assert Path(res["mesh_path_abs"]) == clean_scene["blend"].parent / "suzanne.obj"
+    # Reset to Default gives MODEL.md's defaults: gain +1, size 0.1, sharpness 0, normal smoothing 0.5, radius the diagonal
+    from shadingrig.render import load_mesh
+
+    diag = load_mesh(MESHES / "suzanne.obj").diagonal
+    for name, e in res["empties"].items():
+        d = e["defaults"]
+        assert (d["gain"], d["size"], d["sharpness"], d["normal_smoothing"]) == (1.0, 0.1, 0.0, 0.5), name
+        assert d["radius"] == pytest.approx(diag, rel=1e-6)
+    assert res["toon_defaults"] == {"shadow_threshold": 0.0, "base_color": pytest.approx([0.8, 0.8, 0.8]),
+                                    "shade_intensity": 0.5}
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_blender_locators_named_and_drawn_at_the_surface(clean_scene):
+    res = clean_scene["res"]
+    assert sorted(res["empties"]) == ["brow", "cheek", "glint", "rim", "rim.key1"]
+    for name, e in res["empties"].items():
+        assert e["show_name"] is True, name
+        assert e["surface_gap"] < 1e-4, name  # the marker sits on the mesh
+        loc, surf = np.asarray(e["locator"]), np.asarray(e["surface"])
+        assert np.linalg.norm(loc - surf) > 0.05, name  # these locators float off the surface ...
+        np.testing.assert_allclose(e["line"], [loc, surf], atol=1e-5)  # ... and a line joins them
+        assert e["hide_render"] == [True, True], name  # guides, not rendered

@@ -7,6 +7,9 @@
 - ``<name>.json``: the rig, every field explicit, its ``mesh.path`` rewritten to
   the copied mesh (relative, so the folder can move);
 - the mesh file, copied under its own name;
+- ``<name>.camera.json``: the camera of the job the rig was fitted to (the fit
+  record's ``job``, where that file is there), or the ``camera=`` given; the
+  add-on makes it the scene's camera and takes its size as the render size;
 - optionally ``<name>.blend``, built by running the add-on headless in a Python
   where ``bpy`` imports (``build_blend=True``; see :func:`bpy_python`).
 
@@ -19,8 +22,10 @@ import json
 import os
 import shutil
 import subprocess
+from collections.abc import Mapping
 from importlib.resources import files
 from pathlib import Path
+from typing import Any
 
 from .._errors import ShadingRigError
 from .._rig import Rig
@@ -31,6 +36,20 @@ ADDON_NAME = "shadingrig_blender.py"
 
 BPY_PYTHON_ENV = "SHADINGRIG_BPY_PYTHON"
 """Environment variable naming a Python interpreter in which ``import bpy`` works."""
+
+BPY_VERSION = "4.5.15"
+"""The ``bpy`` wheel the add-on is tested with (tests/run.sh installs this one)."""
+
+NO_BPY = (
+    "no Python with bpy found: make one with `python3.11 -m venv bpy-venv && bpy-venv/bin/pip install bpy=="
+    + BPY_VERSION + "` (Blender's own Python module, Python 3.11, ~1 GB) and set " + BPY_PYTHON_ENV
+    + "=bpy-venv/bin/python; or, with Blender installed, run `blender -b -P shadingrig_blender.py -- RIG.json OUT.blend`"
+    " in the exported folder"
+)
+"""What to do when no bpy Python is found (one line)."""
+
+CAMERA_SUFFIX = ".camera.json"
+"""The camera file beside the exported rig, ``<name>.camera.json`` (the add-on's ``CAMERA_SUFFIX``)."""
 
 
 def addon_source() -> str:
@@ -51,6 +70,34 @@ def bpy_python(explicit: str | os.PathLike[str] | None = None) -> Path | None:
     return cand if cand.exists() else None
 
 
+def job_camera(rig: Rig) -> dict[str, Any] | None:
+    """The camera of the job ``rig`` was fitted to (its fit record's ``job``), as a camera dict; ``None``
+    where the rig has no such record or the job file is not there or holds no valid camera."""
+    job = rig.fit.get("job") if isinstance(rig.fit, Mapping) else None
+    if not isinstance(job, str) or not os.path.isfile(job):
+        return None
+    try:
+        return _camera_dict(job)
+    except ShadingRigError:
+        return None
+
+
+def _camera_dict(camera: Any) -> dict[str, Any]:
+    """A camera dict from a ``Camera``, a mapping, or the path of a camera file or job file (its ``camera``)."""
+    from shadingrig.render._camera import Camera  # lazy: the renderer's reader checks the camera
+
+    if isinstance(camera, Camera):
+        return camera.to_dict()
+    where = "camera"
+    if isinstance(camera, (str, os.PathLike)):
+        from .._jsonfile import read_json
+
+        where = str(camera)
+        data = read_json(camera, "camera", 2**20 * 16)
+        camera = data["camera"] if isinstance(data, Mapping) and "camera" in data and "position" not in data else data
+    return Camera.from_dict(camera, where=where).to_dict()
+
+
 def export_blender(
     rig: Rig,
     out_dir: str | os.PathLike[str],
@@ -59,6 +106,7 @@ def export_blender(
     build_blend: bool = False,
     python: str | os.PathLike[str] | None = None,
     timeout: float = 600.0,
+    camera: Any = None,
 ) -> list[Path]:
     """Export ``rig`` for Blender into ``out_dir``: add-on, rig JSON and mesh (and a ``.blend``).
 
@@ -71,6 +119,8 @@ def export_blender(
     - ``build_blend``: also build ``<name>.blend`` with the add-on, headless,
       in the Python that :func:`bpy_python` finds (``python`` overrides it).
     - ``timeout``: seconds allowed for that build.
+    - ``camera``: the scene's camera (a ``Camera``, a camera dict, or a camera or job file); default
+      the camera of the job the rig was fitted to (``job_camera``), none where that is unknown.
 
     **Returns:** the paths written: add-on, rig JSON, mesh (and ``.blend``).
 
@@ -105,6 +155,11 @@ def export_blender(
     os.replace(tmp, rig_json)
 
     written = [addon, rig_json, mesh_dst]
+    cam = _camera_dict(camera) if camera is not None else job_camera(rig)
+    if cam is not None:
+        from .._atomic import write_text_atomic
+
+        written.append(write_text_atomic(out / f"{stem}{CAMERA_SUFFIX}", json.dumps(cam, indent=2) + "\n"))
     if build_blend:
         written.append(build_blend_file(rig_json, out / f"{stem}.blend", python=python, timeout=timeout))
     return written
@@ -119,9 +174,7 @@ def run_addon(args: list[str], python: str | os.PathLike[str] | None = None, add
     """
     py = bpy_python(python)
     if py is None or not Path(py).exists():
-        raise ShadingRigError(
-            f"no Python with bpy found: set {BPY_PYTHON_ENV} to one (tests/run.sh makes .venv-bpy with the bpy wheel)"
-        )
+        raise ShadingRigError(NO_BPY if py is None else f"{py}: no such Python ({BPY_PYTHON_ENV}); " + NO_BPY)
     script = addon or Path(str(files("shadingrig.rigs.export").joinpath("templates", ADDON_NAME)))
     try:
         proc = subprocess.run(

@@ -13,12 +13,16 @@ builds (MODEL.md version 2 of shadingrig, in nodes):
   transform ``(x, y, z) -> (x, -z, y)`` for a Y-up rig (identity for a Z-up
   rig); the file's own vertex normals kept as custom normals, else smooth
   shading with vertices merged by position;
-- one empty per edit, named after it and parented to the mesh (one more per
-  extra key of an edit keyed over light, ``<edit>.key1`` ...), whose location
-  is the locator in rig space and whose custom properties are the key's
-  parameters; for a rig driven by frame the edit's empty is keyframed instead;
+- one empty per edit, named after it (shown in the viewport) and parented to
+  the mesh (one more per extra key of an edit keyed over light,
+  ``<edit>.key1`` ...), whose location is the locator in rig space and whose
+  custom properties are the key's parameters (their defaults MODEL.md's); for
+  a rig driven by frame the edit's empty is keyframed instead; per empty a
+  guide on the surface point nearest it and a line to it (not rendered);
 - the rig's toon parameters as custom properties of the mesh object;
-- a sun lamp and a material whose node tree computes the rig's field
+- a camera where the rig's is known (``<rig>.camera.json`` beside it, or
+  ``--camera``), the render size its size;
+- a sun lamp (Euler rotation) and a material whose node tree computes the rig's field
   ``S = n.L + sum_i B_i`` and its toon bands, for Cycles and EEVEE, each
   edit's keys blended by the rig's ``interpolation`` (version 2's "linear"
   blend, its plan computed here by a copy of shadingrig's rigs/_blend.py, or
@@ -26,7 +30,9 @@ builds (MODEL.md version 2 of shadingrig, in nodes):
   value the nodes use is read by drivers of type SUM with one single-property
   variable each (no scripted expressions, so the file needs no auto-run
   Python): the sun's +Z axis, the empties' positions and their custom
-  properties. Moving the sun, a locator or a value re-shades at once.
+  properties. Moving the sun, a locator or a value re-shades at once. The
+  material's tree is framed: its inputs, one node group per edit (holding
+  that edit's driven values), the field group and the toon-band group.
 
 Headless::
 
@@ -921,7 +927,9 @@ def empty_position(nb, empty, mesh_obj, label):
 # --------------------------------------------------------------------------------------
 
 
-def _set_prop(obj, name, value, description="", lo=None, hi=None, subtype=None):
+def _set_prop(obj, name, value, description="", lo=None, hi=None, subtype=None, default=None):
+    """Set the custom property ``name``; ``default`` is what Blender's *Reset to Default* restores
+    (MODEL.md's default for a key's parameters and the toon's; otherwise Blender's own)."""
     obj[name] = value
     ui = obj.id_properties_ui(name)
     kw = {"description": description}
@@ -932,16 +940,20 @@ def _set_prop(obj, name, value, description="", lo=None, hi=None, subtype=None):
             kw.update(max=hi, soft_max=hi)
         if subtype:
             kw["subtype"] = subtype
+    if default is not None:
+        kw["default"] = default
     try:
         ui.update(**kw)
     except TypeError:
         ui.update(description=description)
 
 
-def _key_props(obj, key, with_light=True):
+def _key_props(obj, key, with_light=True, diagonal=None):
+    """A key's parameters as custom properties, their defaults MODEL.md's (the radius's: the mesh's diagonal)."""
     for name in KEY_SCALARS:
         lo, hi, desc = KEY_RANGES[name]
-        _set_prop(obj, name, float(key[name]), desc, lo, hi)
+        default = KEY_DEFAULTS.get(name, diagonal)
+        _set_prop(obj, name, float(key[name]), desc, lo, hi, default=None if default is None else float(default))
     if with_light:
         _set_prop(obj, "light", [float(x) for x in key["light"]], "The key's light direction, rig space (towards the light)")
     if key.get("frame") is not None:
@@ -980,17 +992,93 @@ def find_sun(scene, name="ShadingRig Sun"):
 def point_sun(sun, light_rig, mesh_obj):
     """Turn ``sun`` so that its +Z axis (towards the light) is ``light_rig`` (rig space) seen through ``mesh_obj``."""
     lw = (mesh_obj.matrix_world.to_3x3() @ Vector(light_rig)).normalized()
-    sun.rotation_mode = "QUATERNION"
-    sun.rotation_quaternion = lw.to_track_quat("Z", "Y")
+    sun.rotation_mode = "XYZ"  # Euler, as Blender's own lamps: the sun turns with R and the N panel's angles
+    sun.rotation_euler = lw.to_track_quat("Z", "Y").to_euler("XYZ")
 
 
-def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True):
+CAMERA_SUFFIX = ".camera.json"
+"""A camera file beside the rig, ``<rig stem>.camera.json`` (the exporter writes the job's camera there):
+an import adds it as the scene's camera and takes its render size."""
+
+GUIDE_PROP = "shadingrig_guide"
+"""Custom property of the viewport guides (surface markers, lines): the name of the locator they show."""
+
+
+def surface_guide(emp, mesh_obj, col, diag):
+    """Where the locator ``emp`` acts, drawn on the surface: an empty on the mesh's surface point nearest
+    the locator (live: a Copy Location of the locator, then a Shrinkwrap onto the mesh), and a wire line
+    from the locator to it (two vertices, each hooked to one of them). Neither is rendered; both follow
+    the locator as it moves (the line has zero length where the locator sits on the surface)."""
+    mark = bpy.data.objects.new(f"{emp.name} surface", None)
+    mark.empty_display_type = "SPHERE"
+    mark.empty_display_size = 0.012 * diag
+    col.objects.link(mark)
+    mark.parent = mesh_obj
+    mark.matrix_parent_inverse = Matrix.Identity(4)
+    mark[GUIDE_PROP] = emp.name
+    copy = mark.constraints.new("COPY_LOCATION")
+    copy.target = emp
+    wrap = mark.constraints.new("SHRINKWRAP")
+    wrap.target = mesh_obj
+    wrap.shrinkwrap_type = "NEAREST_SURFACE"
+    mark.hide_render = True
+    me = bpy.data.meshes.new(f"{emp.name} line")
+    me.from_pydata([(0.0, 0.0, 0.0), (0.0, 0.0, 0.0)], [(0, 1)], [])
+    line = bpy.data.objects.new(f"{emp.name} line", me)
+    col.objects.link(line)
+    line.display_type = "WIRE"
+    line.hide_render = True
+    line.hide_select = True
+    line[GUIDE_PROP] = emp.name
+    for i, target in enumerate((emp, mark)):
+        hook = line.modifiers.new(f"to {target.name}", "HOOK")
+        hook.object = target
+        hook.vertex_indices_set([i])
+    return mark, line
+
+
+def _stored_path(path, blend_path=None):
+    """``path`` as the add-on stores it: relative to the .blend (Blender's ``//``) where the .blend's
+    place is known (``blend_path``, or the open file's), else absolute."""
+    path = os.path.abspath(path)
+    base = blend_path or bpy.data.filepath
+    if not base:
+        return path
+    try:
+        return "//" + os.path.relpath(path, os.path.dirname(os.path.abspath(base))).replace(os.sep, "/")
+    except ValueError:  # another drive on Windows
+        return path
+
+
+def _read_camera(path):
+    try:
+        with open(path, encoding="utf-8") as fh:
+            cam = json.load(fh)
+    except FileNotFoundError:
+        raise ShadingRigError(f"{path}: no such camera file") from None
+    except json.JSONDecodeError as e:
+        raise ShadingRigError(f"{path}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    if not isinstance(cam, dict):
+        raise ShadingRigError(f"{path}: a camera file holds a JSON object")
+    cam = cam.get("camera", cam) if "position" not in cam else cam  # a job file's camera, or a camera file
+    missing = [k for k in ("position", "target", "width", "height") if k not in cam]
+    if missing or ("fov" not in cam and "ortho_height" not in cam):
+        raise ShadingRigError(f"{path}: a camera needs position, target, fov (or ortho_height), width and height; "
+                              f"missing {', '.join(missing) or 'fov'}")
+    return cam
+
+
+def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True, camera=None, blend_path=None):
     """Build the rig of ``rig_path`` (and its mesh) in ``scene``; return the mesh object.
 
     ``mesh_path`` overrides the rig's ``mesh.path`` (which is relative to the
     rig file). With ``setup_view``, the scene's view transform is set to
     Standard, so that the toon colours show as the display values the rig
-    gives.
+    gives. ``camera`` (a shadingrig camera dict, or the path of a camera or
+    job file) is added as the scene's camera, its size the render size;
+    without it, ``<rig stem>.camera.json`` beside the rig is, where there is
+    one. ``blend_path`` is where the file will be saved: the mesh path is
+    stored relative to it (else to the open file, else absolute).
     """
     scene = scene or bpy.context.scene
     rig_path = os.path.abspath(rig_path)
@@ -1022,7 +1110,8 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True):
     raw = dict(raw)
     raw["mesh"] = dict(raw.get("mesh") or {})
     obj[RIG_PROP] = json.dumps(raw)
-    _set_prop(obj, "mesh_path", mesh_path, "The mesh file the rig was imported with")
+    _set_prop(obj, "mesh_path", _stored_path(mesh_path, blend_path),
+              "The mesh file the rig was imported with (// : relative to the .blend)")
     _set_prop(obj, "up", rig["up"], "The rig's up axis (Y: the object carries (x, y, z) -> (x, -z, y))")
     _set_prop(obj, "drive", rig["drive"], '"light": keys blend by the sun\'s direction; "frame": keys are keyframes')
     _set_prop(obj, "pivot", [float(x) for x in rig["pivot"]], "The rig pivot (default origin locator), rig space")
@@ -1030,8 +1119,9 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True):
               'Key blend over light: "linear" (MODEL.md version 2) or "spherical-gaussian" (version 1, with kappa)')
     if rig["interpolation"] == "spherical-gaussian":
         _set_prop(obj, "kappa", float(rig["kappa"]), "Key interpolation sharpness over light", 1e-6, 1e6)
-    t = rig["toon"]
-    _set_prop(obj, "shadow_threshold", float(t["shadow_threshold"]), "Shadow where S <= this", -10.0, 10.0)
+    t, td = rig["toon"], TOON_DEFAULTS
+    _set_prop(obj, "shadow_threshold", float(t["shadow_threshold"]), "Shadow where S <= this", -10.0, 10.0,
+              default=td["shadow_threshold"])
     hon = t["highlight_threshold"] is not None
     _set_prop(obj, "highlight", hon, "Highlights on")
     _set_prop(obj, "highlight_threshold", float(t["highlight_threshold"]) if hon else float(t["shadow_threshold"]) + 0.8,
@@ -1039,10 +1129,14 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True):
     oon = t["outline_threshold"] is not None
     _set_prop(obj, "outline", oon, "Outline on")
     _set_prop(obj, "outline_threshold", float(t["outline_threshold"]) if oon else 0.2, "Outline where n.v < this (when on)", -1.0, 1.0)
-    _set_prop(obj, "base_color", [float(x) for x in t["base_color"]], "Lit colour (display value)", 0.0, 1.0, "COLOR_GAMMA")
-    _set_prop(obj, "shade_intensity", float(t["shade_intensity"]), "shadow = base * shade_intensity", 0.0, 1.0)
-    _set_prop(obj, "highlight_intensity", float(t["highlight_intensity"]), "highlight = base + (1 - base) * this", 0.0, 1.0)
-    _set_prop(obj, "outline_color", [float(x) for x in t["outline_color"]], "Outline colour (display value)", 0.0, 1.0, "COLOR_GAMMA")
+    _set_prop(obj, "base_color", [float(x) for x in t["base_color"]], "Lit colour (display value)", 0.0, 1.0, "COLOR_GAMMA",
+              default=list(td["base_color"]))
+    _set_prop(obj, "shade_intensity", float(t["shade_intensity"]), "shadow = base * shade_intensity", 0.0, 1.0,
+              default=td["shade_intensity"])
+    _set_prop(obj, "highlight_intensity", float(t["highlight_intensity"]), "highlight = base + (1 - base) * this", 0.0, 1.0,
+              default=td["highlight_intensity"])
+    _set_prop(obj, "outline_color", [float(x) for x in t["outline_color"]], "Outline colour (display value)", 0.0, 1.0, "COLOR_GAMMA",
+              default=list(td["outline_color"]))
     _set_prop(obj, "cast_shadows", bool(t["cast_shadows"]), "Not computed by the Blender material (see the add-on's docs)")
     if t["cast_shadows"]:
         print("shadingrig: cast_shadows is on in the rig, but the Blender material does not compute cast shadows "
@@ -1069,6 +1163,7 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True):
             emp = bpy.data.objects.new(ename, None)
             emp.empty_display_type = "PLAIN_AXES" if ki == 0 else "SPHERE"
             emp.empty_display_size = 0.04 * diag
+            emp.show_name = True  # the edit's name in the viewport, at its locator
             col.objects.link(emp)
             emp.parent = obj
             emp.matrix_parent_inverse = Matrix.Identity(4)
@@ -1082,7 +1177,7 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True):
                 _set_prop(emp, "own_pivot", e["pivot"] is not None, "The edit has its own pivot (else the rig's)")
                 _set_prop(emp, "light_projection", e["projection"] == "light", 'Projection "light" (z = L) instead of "pivot"')
                 _set_prop(emp, "locked", bool(e["locked"]), "A refit keeps this edit's values")
-            _key_props(emp, key, with_light=rig["drive"] == "light")
+            _key_props(emp, key, with_light=rig["drive"] == "light", diagonal=diag)
             objs.append(emp)
         if rig["drive"] == "frame":
             emp = objs[0]
@@ -1102,6 +1197,9 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True):
                 for kp in fc.keyframe_points:
                     kp.interpolation = "LINEAR"
         empties.append(objs)
+    for objs in empties:
+        for emp in objs:
+            surface_guide(emp, obj, col, diag)
 
     # material
     mat = build_material(name, obj, sun, rig, empties)
@@ -1116,6 +1214,10 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True):
         if frames:
             scene.frame_start = int(math.floor(min(frames)))
             scene.frame_end = max(scene.frame_start, int(math.ceil(max(frames))))
+    if camera is None and os.path.isfile(os.path.splitext(rig_path)[0] + CAMERA_SUFFIX):
+        camera = os.path.splitext(rig_path)[0] + CAMERA_SUFFIX
+    if camera is not None:
+        add_camera(_read_camera(camera) if isinstance(camera, (str, os.PathLike)) else camera, obj, scene)
     return obj
 
 
@@ -1254,118 +1356,301 @@ def key_blend_group(k):
     return g
 
 
+def _nodes_from(tree, start):
+    """The nodes added to ``tree`` since it held ``start`` nodes (a section of a builder's work)."""
+    return list(tree.nodes)[start:]
+
+
+def _block(nodes, links, dx=190.0, dy=150.0):
+    """Positions of ``nodes`` relative to their block, in columns by depth over the links among them;
+    returns ``(positions by name, width, height)``."""
+    names = {n.name for n in nodes}
+    incoming = {n.name: [] for n in nodes}
+    for link in links:
+        if link.to_node.name in names and link.from_node.name in names:
+            incoming[link.to_node.name].append(link.from_node.name)
+    depth = {}
+
+    def d(name, seen=()):
+        if name in depth:
+            return depth[name]
+        if name in seen:
+            return 0
+        v = 1 + max((d(m, seen + (name,)) for m in incoming[name]), default=-1)
+        depth[name] = v
+        return v
+
+    rows, pos = {}, {}
+    for n in nodes:
+        col = d(n.name)
+        r = rows.get(col, 0)
+        rows[col] = r + 1
+        pos[n.name] = (col * dx, -r * dy)
+    return pos, (1 + max(depth.values(), default=0)) * dx, max(rows.values(), default=1) * dy
+
+
+def _place(node, xy):
+    """Put ``node`` at ``xy`` in the tree's coordinates (``location_absolute`` from Blender 4.4, inside frames)."""
+    if hasattr(node, "location_absolute"):
+        node.location_absolute = xy
+    else:  # pragma: no cover - Blender 4.1-4.3: a frame's children are placed relative to it, which starts at 0
+        node.location = xy
+
+
+def arrange(tree, columns, gap=80.0):
+    """Lay ``tree`` out as ``columns`` left to right, each a list of ``(label, nodes)`` blocks stacked top to
+    bottom; a block with a label gets a Frame of that label around its nodes (laid out by depth inside)."""
+    x = 0.0
+    for col in columns:
+        y, width = 0.0, 0.0
+        for label, nodes in col:
+            if not nodes:
+                continue
+            pos, w, h = _block(nodes, tree.links)
+            frame = None
+            if label:
+                frame = tree.nodes.new("NodeFrame")
+                frame.name = frame.label = label
+                frame.shrink = True
+                frame.label_size = 16
+            for n in nodes:
+                if frame is not None:
+                    n.parent = frame
+                _place(n, (x + pos[n.name][0], y + pos[n.name][1]))
+            y -= h + gap
+            width = max(width, w)
+        x += width + gap
+
+
+def edit_tree(mat_name, obj, rig, e, objs):
+    """The node group of one edit: ``P, N, L -> B``, with the edit's live values inside.
+
+    Per key a frame of driven values (the locator's position, every scalar; the light for the
+    spherical-Gaussian blend), then the key blend (the weights group and the key-blend group of
+    MODEL.md version 2, or the spherical-Gaussian weights), then the push (*ShadingRig Edit v2*).
+    The group belongs to this edit alone: its drivers read this edit's empties.
+    """
+    tag = e["name"]
+    g = bpy.data.node_groups.new(f"ShadingRig {mat_name}: edit {tag}", "ShaderNodeTree")
+    for s in ("P", "N", "L"):
+        g.interface.new_socket(s, in_out="INPUT", socket_type="NodeSocketVector")
+    g.interface.new_socket("B", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    nb = Nodes(g)
+    gin = nb.node("NodeGroupInput")
+    P, N, L = gin.outputs["P"], gin.outputs["N"], gin.outputs["L"]
+    linear = rig["interpolation"] == "linear"
+    head = objs[0]
+    start = len(g.nodes)
+    pivot = driven_vector(nb, head, '["pivot"]', f"{tag} pivot", head["pivot"])
+    projection = driven_value(nb, head, '["light_projection"]', f"{tag} light_projection",
+                              float(bool(head["light_projection"])))
+    edit_block = _nodes_from(g, start)
+    key_blocks = []
+    per_key = []
+    for ki, emp in enumerate(objs):
+        start = len(g.nodes)
+        key = e["keys"][ki]
+        vals = {"position": empty_position(nb, emp, obj, f"{tag} k{ki} position")}
+        for pname in KEY_SCALARS:
+            vals[pname] = driven_value(nb, emp, f'["{pname}"]', f"{tag} k{ki} {pname}", key[pname])
+        if rig["drive"] == "light" and len(objs) > 1 and not linear:
+            vals["light"] = nb.normalize(driven_vector(nb, emp, '["light"]', f"{tag} k{ki} light", key["light"]))
+        per_key.append(vals)
+        key_blocks.append((f"{emp.name}: key {ki}", _nodes_from(g, start)))
+    start = len(g.nodes)
+    if len(per_key) == 1:
+        params = per_key[0]
+    elif linear:
+        # MODEL.md version 2: the weights of x(L) in the key lights' triangulation (the plan baked into a
+        # group of this edit's own), then the keys blended by them (a group shared by edits with as many keys)
+        wnode = nb.node("ShaderNodeGroup", f"{tag} weights")
+        wnode.node_tree = weights_group(f"ShadingRig Weights {mat_name}: {tag}",
+                                        blend_plan([k["light"] for k in e["keys"]]))
+        wnode.name = f"{tag} weights"
+        nb._set(wnode.inputs["L"], L)
+        bnode = nb.node("ShaderNodeGroup", f"{tag} key blend")
+        bnode.node_tree = key_blend_group(len(per_key))
+        bnode.name = f"{tag} key blend"
+        nb._set(bnode.inputs["pivot"], pivot)
+        for ki, k in enumerate(per_key):
+            nb._set(bnode.inputs[f"w{ki}"], wnode.outputs[f"w{ki}"])
+            for pname in ("position",) + KEY_SCALARS:
+                nb._set(bnode.inputs[f"{pname}{ki}"], k[pname])
+        params = {pname: bnode.outputs[pname] for pname in ("position",) + KEY_SCALARS}
+    else:
+        # w_k = exp(kappa (L.L_k - 1)) / sum_j exp(kappa (L.L_j - 1)), largest exponent subtracted
+        kappa = driven_value(nb, obj, '["kappa"]', "kappa", rig["kappa"])
+        ex = [nb.mul(kappa, nb.sub(nb.dot(L, k["light"]), 1.0)) for k in per_key]
+        top = ex[0]
+        for x in ex[1:]:
+            top = nb.math("MAXIMUM", top, x)
+        w = [nb.math("EXPONENT", nb.sub(x, top)) for x in ex]
+        total = w[0]
+        for x in w[1:]:
+            total = nb.add(total, x)
+        w = [nb.div(x, total) for x in w]
+        params = {}
+        for pname in ("position",) + KEY_SCALARS:
+            if pname == "position":
+                acc = nb.vscale(per_key[0][pname], w[0])
+                for k, wk in zip(per_key[1:], w[1:]):
+                    acc = nb.vmath("MULTIPLY_ADD", k[pname], wk, acc)
+            else:
+                acc = nb.mul(per_key[0][pname], w[0])
+                for k, wk in zip(per_key[1:], w[1:]):
+                    acc = nb.madd(k[pname], wk, acc)
+            params[pname] = acc
+    blend_block = _nodes_from(g, start)
+    start = len(g.nodes)
+    up, fwd = UP_AXES[rig["up"]], FORWARD_AXES[rig["up"]]
+    gnode = nb.node("ShaderNodeGroup", f"edit {tag}")
+    gnode.node_tree = edit_group()
+    gnode.name = f"edit {tag}"
+    for sock_name, v in (("P", P), ("N", N), ("L", L), ("up", up), ("forward", fwd), ("pivot", pivot),
+                         ("light_projection", projection)):
+        nb._set(gnode.inputs[sock_name], v)
+    for pname, sock in params.items():
+        nb._set(gnode.inputs[pname], sock)
+    gout = nb.node("NodeGroupOutput")
+    g.links.new(gnode.outputs["B"], gout.inputs["B"])
+    push_block = _nodes_from(g, start)
+    blend_label = ("key blend: MODEL.md v2 linear" if linear else "key blend: spherical-Gaussian") if len(per_key) > 1 else None
+    arrange(g, [[(None, [gin])], [(f"{tag}: edit", edit_block)] + key_blocks,
+                [(blend_label or f"{tag}: one key", blend_block)], [(f"{tag}: push B (MODEL.md steps 1-9)", push_block)]])
+    return g
+
+
+def field_group(name, n_edits):
+    """The node group ``N, L, B0 .. -> S = n.L + sum_i B_i`` (the field all edits push)."""
+    g = bpy.data.node_groups.new(name, "ShaderNodeTree")
+    g.interface.new_socket("N", in_out="INPUT", socket_type="NodeSocketVector")
+    g.interface.new_socket("L", in_out="INPUT", socket_type="NodeSocketVector")
+    for i in range(n_edits):
+        g.interface.new_socket(f"B{i}", in_out="INPUT", socket_type="NodeSocketFloat")
+    g.interface.new_socket("S", in_out="OUTPUT", socket_type="NodeSocketFloat")
+    nb = Nodes(g)
+    gin = nb.node("NodeGroupInput")
+    gout = nb.node("NodeGroupOutput")
+    S = nb.dot(gin.outputs["N"], gin.outputs["L"])  # base term D = n . L
+    for i in range(n_edits):
+        S = nb.add(S, gin.outputs[f"B{i}"])
+    nb._set(gout.inputs["S"], S)
+    _layout(g)
+    return g
+
+
+TOON_INPUTS = (("S", "Float"), ("N", "Vector"), ("V", "Vector"), ("shadow_threshold", "Float"), ("highlight", "Float"),
+               ("highlight_threshold", "Float"), ("outline", "Float"), ("outline_threshold", "Float"),
+               ("base_color", "Vector"), ("shade_intensity", "Float"), ("highlight_intensity", "Float"),
+               ("outline_color", "Vector"))
+"""The toon-band group's inputs, in order (colours are display values, as the rig gives them)."""
+
+
+def toon_group():
+    """The node group of the toon bands: shadow ``S <= tau_s``, highlight ``S > tau_h`` when on, outline
+    ``n.v < tau_o`` when on, their colours, converted to scene linear (sRGB curve). Built once per file."""
+    name = f"ShadingRig Toon Bands v{MODEL_VERSION}"
+    g = bpy.data.node_groups.get(name)
+    if g is not None:
+        return g
+    g = bpy.data.node_groups.new(name, "ShaderNodeTree")
+    for s, kind in TOON_INPUTS:
+        g.interface.new_socket(s, in_out="INPUT", socket_type=f"NodeSocket{kind}")
+    g.interface.new_socket("Color", in_out="OUTPUT", socket_type="NodeSocketColor")
+    nb = Nodes(g)
+    gin = nb.node("NodeGroupInput")
+    gout = nb.node("NodeGroupOutput")
+    i = {s: gin.outputs[s] for s, _ in TOON_INPUTS}
+    shadow = nb.math("LESS_THAN", nb.math("GREATER_THAN", i["S"], i["shadow_threshold"]), 0.5)  # S <= tau_s
+    highlight = nb.mul(nb.math("GREATER_THAN", i["S"], i["highlight_threshold"]), i["highlight"])
+    outline = nb.mul(nb.math("LESS_THAN", nb.dot(i["N"], i["V"]), i["outline_threshold"]), i["outline"])
+    base = i["base_color"]
+    shade_c = nb.vscale(base, i["shade_intensity"])
+    high_c = nb.vmath("MULTIPLY_ADD", nb.vsub((1.0, 1.0, 1.0), base), i["highlight_intensity"], base)
+    colour = nb.mix(highlight, base, high_c, "VECTOR")
+    colour = nb.mix(shadow, colour, shade_c, "VECTOR")
+    colour = nb.mix(outline, colour, i["outline_color"], "VECTOR")
+    g.links.new(_srgb_to_linear(nb, colour), gout.inputs["Color"])
+    _layout(g)
+    return g
+
+
 def build_material(name, obj, sun, rig, empties):
-    """The material computing MODEL.md: base term, every edit, key blend, toon bands, colours."""
+    """The material computing MODEL.md: base term, every edit, key blend, toon bands, colours.
+
+    The material's own tree holds the inputs (rig-space geometry, the sun's axis, the toon
+    parameters read from the mesh's custom properties), one group node per edit, the field group
+    and the toon-band group, each part in a labelled frame, laid out left to right.
+    """
     mat = bpy.data.materials.new(f"{name} ShadingRig")
     mat.use_nodes = True
     tree = mat.node_tree
     tree.nodes.clear()
     nb = Nodes(tree)
-    group = edit_group()
 
+    start = len(tree.nodes)
     geo = nb.node("ShaderNodeNewGeometry")
     P = nb.transform(geo.outputs["Position"], "POINT")
     # MODEL.md keeps the mesh's own normal on back faces; Cycles and EEVEE turn it towards the viewer there
     flip = nb.madd(geo.outputs["Backfacing"], -2.0, 1.0)
     N = nb.normalize(nb.vscale(nb.transform(geo.outputs["Normal"], "NORMAL"), flip))
     V = nb.normalize(nb.transform(geo.outputs["Incoming"], "VECTOR"))
+    geo_block = _nodes_from(tree, start)
+    start = len(tree.nodes)
     L = nb.normalize(nb.transform(sun_vector(nb, sun), "VECTOR"))
-    S = nb.dot(N, L)  # base term D = n . L
-    linear = rig["interpolation"] == "linear"
-    multi = rig["drive"] == "light" and any(len(e["keys"]) > 1 for e in rig["edits"])
-    kappa = driven_value(nb, obj, '["kappa"]', "kappa", rig["kappa"]) if multi and not linear else None
-    up, fwd = UP_AXES[rig["up"]], FORWARD_AXES[rig["up"]]
+    light_block = _nodes_from(tree, start)
 
-    for ei, (e, objs) in enumerate(zip(rig["edits"], empties)):
-        tag = e["name"]
-        head = objs[0]
-        pivot = driven_vector(nb, head, '["pivot"]', f"{tag} pivot", head["pivot"])
-        per_key = []
-        for ki, emp in enumerate(objs):
-            key = e["keys"][ki]
-            vals = {"position": empty_position(nb, emp, obj, f"{tag} k{ki} position")}
-            for pname in KEY_SCALARS:
-                vals[pname] = driven_value(nb, emp, f'["{pname}"]', f"{tag} k{ki} {pname}", key[pname])
-            if rig["drive"] == "light" and len(objs) > 1 and not linear:
-                vals["light"] = nb.normalize(driven_vector(nb, emp, '["light"]', f"{tag} k{ki} light", key["light"]))
-            per_key.append(vals)
-        if len(per_key) == 1:
-            params = per_key[0]
-        elif linear:
-            # MODEL.md version 2: the weights of x(L) in the key lights' triangulation (the plan baked into a
-            # group of this edit's own), then the keys blended by them (a group shared by edits with as many keys)
-            wnode = nb.node("ShaderNodeGroup", f"{tag} weights")
-            wnode.node_tree = weights_group(f"ShadingRig Weights {mat.name}: {tag}",
-                                            blend_plan([k["light"] for k in e["keys"]]))
-            wnode.name = f"{tag} weights"
-            nb._set(wnode.inputs["L"], L)
-            bnode = nb.node("ShaderNodeGroup", f"{tag} key blend")
-            bnode.node_tree = key_blend_group(len(per_key))
-            bnode.name = f"{tag} key blend"
-            nb._set(bnode.inputs["pivot"], pivot)
-            for ki, k in enumerate(per_key):
-                nb._set(bnode.inputs[f"w{ki}"], wnode.outputs[f"w{ki}"])
-                for pname in ("position",) + KEY_SCALARS:
-                    nb._set(bnode.inputs[f"{pname}{ki}"], k[pname])
-            params = {pname: bnode.outputs[pname] for pname in ("position",) + KEY_SCALARS}
+    start = len(tree.nodes)
+    B = []
+    for e, objs in zip(rig["edits"], empties):
+        gnode = nb.node("ShaderNodeGroup", f"edit {e['name']}")
+        gnode.node_tree = edit_tree(mat.name, obj, rig, e, objs)
+        gnode.name = f"edit {e['name']}"
+        gnode.width = 220.0
+        for s, v in (("P", P), ("N", N), ("L", L)):
+            nb._set(gnode.inputs[s], v)
+        B.append(gnode.outputs["B"])
+    edits_block = _nodes_from(tree, start)
+
+    start = len(tree.nodes)
+    fnode = nb.node("ShaderNodeGroup", "field S = n.L + sum B")
+    fnode.node_tree = field_group(f"ShadingRig {mat.name}: field", len(B))
+    fnode.name = "field"
+    nb._set(fnode.inputs["N"], N)
+    nb._set(fnode.inputs["L"], L)
+    for i, b in enumerate(B):
+        nb._set(fnode.inputs[f"B{i}"], b)
+    field = nb.math("ADD", fnode.outputs["S"], 0.0, label="S (field)")  # named for inspection
+    field.node.name = "S"
+    field_block = _nodes_from(tree, start)
+
+    start = len(tree.nodes)
+    toon_in = {}
+    for p, kind in TOON_INPUTS[3:]:
+        if kind == "Vector":
+            toon_in[p] = driven_vector(nb, obj, f'["{p}"]', p, obj[p])
         else:
-            # w_k = exp(kappa (L.L_k - 1)) / sum_j exp(kappa (L.L_j - 1)), largest exponent subtracted
-            ex = [nb.mul(kappa, nb.sub(nb.dot(L, k["light"]), 1.0)) for k in per_key]
-            top = ex[0]
-            for x in ex[1:]:
-                top = nb.math("MAXIMUM", top, x)
-            w = [nb.math("EXPONENT", nb.sub(x, top)) for x in ex]
-            total = w[0]
-            for x in w[1:]:
-                total = nb.add(total, x)
-            w = [nb.div(x, total) for x in w]
-            params = {}
-            for pname in ("position",) + KEY_SCALARS:
-                if pname == "position":
-                    acc = nb.vscale(per_key[0][pname], w[0])
-                    for k, wk in zip(per_key[1:], w[1:]):
-                        acc = nb.vmath("MULTIPLY_ADD", k[pname], wk, acc)
-                else:
-                    acc = nb.mul(per_key[0][pname], w[0])
-                    for k, wk in zip(per_key[1:], w[1:]):
-                        acc = nb.madd(k[pname], wk, acc)
-                params[pname] = acc
-        gnode = nb.node("ShaderNodeGroup", f"edit {tag}")
-        gnode.node_tree = group
-        gnode.name = f"edit {tag}"
-        nb._set(gnode.inputs["P"], P)
-        nb._set(gnode.inputs["N"], N)
-        nb._set(gnode.inputs["L"], L)
-        nb._set(gnode.inputs["up"], up)
-        nb._set(gnode.inputs["forward"], fwd)
-        nb._set(gnode.inputs["pivot"], pivot)
-        nb._set(gnode.inputs["light_projection"], driven_value(nb, head, '["light_projection"]', f"{tag} light_projection",
-                                                             float(bool(head["light_projection"]))))
-        for pname, sock in params.items():
-            nb._set(gnode.inputs[pname], sock)
-        S = nb.add(S, gnode.outputs["B"])
-
-    # toon bands
-    val = lambda p: driven_value(nb, obj, f'["{p}"]', p, obj[p])  # noqa: E731
-    shadow = nb.math("LESS_THAN", nb.math("GREATER_THAN", S, val("shadow_threshold")), 0.5)  # S <= tau_s
-    highlight = nb.mul(nb.math("GREATER_THAN", S, val("highlight_threshold")), val("highlight"))
-    outline = nb.mul(nb.math("LESS_THAN", nb.dot(N, V), val("outline_threshold")), val("outline"))
-    base = driven_vector(nb, obj, '["base_color"]', "base_color", obj["base_color"])
-    shade_c = nb.vscale(base, val("shade_intensity"))
-    high_c = nb.vmath("MULTIPLY_ADD", nb.vsub((1.0, 1.0, 1.0), base), val("highlight_intensity"), base)
-    line_c = driven_vector(nb, obj, '["outline_color"]', "outline_color", obj["outline_color"])
-    colour = nb.mix(highlight, base, high_c, "VECTOR")
-    colour = nb.mix(shadow, colour, shade_c, "VECTOR")
-    colour = nb.mix(outline, colour, line_c, "VECTOR")
+            toon_in[p] = driven_value(nb, obj, f'["{p}"]', p, obj[p])
+    toon_params_block = _nodes_from(tree, start)
+    start = len(tree.nodes)
+    tnode = nb.node("ShaderNodeGroup", "toon bands")
+    tnode.node_tree = toon_group()
+    tnode.name = "toon bands"
+    for s, v in (("S", field), ("N", N), ("V", V), *toon_in.items()):
+        nb._set(tnode.inputs[s], v)
     emit = nb.node("ShaderNodeEmission")
-    nb._set(emit.inputs["Color"], _srgb_to_linear(nb, colour))
+    tree.links.new(tnode.outputs["Color"], emit.inputs["Color"])
     emit.inputs["Strength"].default_value = 1.0
     out = nb.node("ShaderNodeOutputMaterial")
     tree.links.new(emit.outputs[0], out.inputs["Surface"])
-    # name the field for inspection
-    field = nb.math("ADD", S, 0.0, label="S (field)")
-    field.node.name = "S"
-    _layout(tree)
+    toon_block = _nodes_from(tree, start)
+    arrange(tree, [
+        [("geometry (rig space)", geo_block), ("light: the sun's +Z axis", light_block),
+         ("toon parameters: the mesh's custom properties", toon_params_block)],
+        [("edits: one group each", edits_block)],
+        [("field", field_block)],
+        [("toon bands, emission", toon_block)],
+    ])
     return mat
 
 
@@ -1434,6 +1719,8 @@ def rig_dict(obj, base_dir=None):
         out["name"] = raw["name"]
     mesh = dict(raw.get("mesh") or {})
     mpath = obj.get("mesh_path", mesh.get("path"))
+    if mpath is not None and mpath.startswith("//"):
+        mpath = bpy.path.abspath(mpath)  # stored relative to the .blend
     if mpath is not None and base_dir is not None:
         try:
             mpath = os.path.relpath(os.path.abspath(mpath), os.path.abspath(base_dir))
@@ -1772,10 +2059,7 @@ def main(argv):
     mesh = a.paths[1] if len(a.paths) == 3 else None
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
-    obj = import_rig(rig_path, mesh, scene)
-    if a.camera:
-        with open(a.camera, encoding="utf-8") as fh:
-            add_camera(json.load(fh), obj, scene)
+    obj = import_rig(rig_path, mesh, scene, camera=a.camera, blend_path=os.path.abspath(out))
     lights = [_parse_light(t) for t in a.light]
     sun = find_sun(scene)
     if lights:
