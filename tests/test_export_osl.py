@@ -396,7 +396,7 @@ CYCLES_RENDER = textwrap.dedent(
         sock("NodeSocketFloat", "field", True)
         for rd in shader["renders"]:
             for name, val in rd["inputs"].items():
-                kind = {list: "NodeSocketVector", str: "NodeSocketString"}.get(type(val), "NodeSocketFloat")
+                kind = {list: "NodeSocketVector", str: "NodeSocketString", int: "NodeSocketInt"}.get(type(val), "NodeSocketFloat")
                 sock(kind, name).default_value = val
             for link in list(em.inputs["Color"].links):
                 nt.links.remove(link)
@@ -676,3 +676,73 @@ def test_cycles_render_matches_the_jax_model_v2_linear_blend(tmp_path, spot):
     print("\n".join(lines))
     assert all(r[2] >= AGREEMENT for r in report), "\n".join(lines)
     assert all(r[3] < 1e-3 for r in report), "\n".join(lines)
+
+
+# ------------------------------------------- the base-colour texture and the output's colour space (issue 11)
+def test_texture_and_linear_output_default_to_the_rigs_colours():
+    """The new inputs default to what the shader did before: no texture (the rig's base colour), display values."""
+    rig = unit_rig(name="tex")
+    text = shader_text(rig)
+    d = parse_defaults(text)
+    assert d["base_color_texture"] == "" and d["linear_output"] == 0.0
+    assert tuple(d["base_color"]) == pytest.approx(rig.toon.base_color)
+    assert 'if (base_color_texture != "")' in text and "texture(base_color_texture, u, 1.0 - v, \"wrap\", \"periodic\")" in text
+
+
+def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+@pytest.mark.slow
+@pytest.mark.blender
+def test_cycles_renders_the_base_colour_texture_and_linear_output(tmp_path, spot):
+    """Cycles: by default ``Cout`` is the rig's palette (as before); with ``base_color_texture`` the image's
+    colour replaces the base colour in every band; with ``linear_output = 1`` the palette decoded by the sRGB curve."""
+    from PIL import Image
+
+    from shadingrig.render import Camera, gbuffer, render_tones, tone_rgba
+
+    bpy_python()
+    rig = make_rig(spot.centre, spot.diagonal, seed=1, name="spot_tex")
+    cam = Camera.framing(spot, 64, 64, direction=(0.6, 0.3, 1.0))
+    light = list(unit([0.0, 1.0, 0.6]))
+    tex = (51, 153, 230)
+    png = tmp_path / "base.png"
+    Image.new("RGB", (8, 8), tex).save(png)
+    osl = export_rig(rig, "osl", tmp_path / "s")[0]
+    renders = [
+        {"inputs": {"light_dir": light}, "output": "colour", "out": str(tmp_path / "plain.exr")},
+        {"inputs": {"light_dir": light, "base_color_texture": str(png)}, "output": "colour", "out": str(tmp_path / "tex.exr")},
+        {"inputs": {"light_dir": light, "base_color_texture": "", "linear_output": 1}, "output": "colour",
+         "out": str(tmp_path / "lin.exr")},
+    ]
+    _render_cycles(tmp_path, spot, cam, [{"osl": str(osl), "oso": str(osl.with_suffix(".oso")), "renders": renders}])
+    gb = gbuffer(spot, cam)
+    tones = render_tones(rig, gb, np.asarray(light), cam)
+    textured = rig.replace(toon=rig.toon.replace(base_color=tuple(c / 255.0 for c in tex)))
+    wants = {"plain": tone_rgba(rig, tones)[..., :3] / 255.0, "tex": tone_rgba(textured, tones)[..., :3] / 255.0,
+             "lin": _srgb_to_linear(tone_rgba(rig, tones)[..., :3] / 255.0)}
+    for name, want in wants.items():
+        got = np.load(tmp_path / f"{name}.exr.npy")
+        on = gb.mask & (got[..., 3] > 0.5)
+        ok = float((np.abs(got[..., :3] - want).max(axis=-1) < 2.0 / 255)[on].mean())
+        print(f"{name}: {ok:.4f} of {int(on.sum())} mesh pixels within 2/255")
+        assert on.sum() > 500 and ok >= AGREEMENT, name
+    assert len(set(np.unique(tones[gb.mask]))) >= 2  # more than one band: the texture shows in each
+
+
+def test_osl_docs_give_the_light_recipes_and_the_colour_rule():
+    """docs/osl.md: how each renderer feeds light_dir from a light's transform, which colour space Cout
+    is in and how to choose, and the shader's texture input, under the names the shader has."""
+    docs = (REPO / "docs" / "osl.md").read_text()
+    recipes = docs[docs.index("## Feeding the light direction"):docs.index("## Colour management")]
+    for renderer, needle in (("**Arnold**", "param_light_dir"), ("**Houdini / Karma (Solaris).**", "inputs:light_dir"),
+                             ("**RenderMan**", 'light_space = "keylight"')):
+        part = recipes[recipes.index(renderer):]
+        assert needle in part[:2500] and ("+Z" in part[:2500] or "(0, 0, 1)" in part[:2500]), renderer
+    colour = docs[docs.index("## Colour management"):docs.index("## What was measured")]
+    assert "**`Cout` is display-referred**" in colour and "scene-referred" in colour
+    assert "`linear_output = 1`" in colour and "`base_color_texture`" in colour
+    params = parse_defaults(shader_text(unit_rig(name="doc")))
+    for name in ("light_dir", "light_space", "linear_output", "base_color_texture"):
+        assert name in params and f"`{name}`" in docs, name

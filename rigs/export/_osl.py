@@ -28,7 +28,10 @@ Parameters (all in rig space, the mesh's object space):
 - the toon block: ``shadow_threshold``, ``use_highlight`` /
   ``highlight_threshold``, ``use_outline`` / ``outline_threshold``,
   ``base_color``, ``shade_intensity``, ``highlight_intensity``,
-  ``outline_color``; ``cast_shadows`` / ``shadow_bias`` only in shaders of rigs
+  ``outline_color``; ``base_color_texture`` (string, default ``""``: an image
+  whose colour replaces ``base_color``, looked up at ``(u, 1 − v)``) and
+  ``linear_output`` (int, default 0: ``Cout`` holds display values; 1: decoded
+  to scene-linear with the sRGB curve, docs/osl.md's colour management); ``cast_shadows`` / ``shadow_bias`` only in shaders of rigs
   that cast shadows (their shadow rays need OSL's ``trace()``, which RenderMan's
   PxrOSL and Cycles on OptiX lack, so other shaders do not call it).
 - the edits: ``edit_key_start``, ``edit_key_count``, ``edit_projection``
@@ -314,9 +317,14 @@ shader @NAME@(
     int use_outline = @USE_OUTLINE@ [[ string widget = "checkBox" ]],
     float outline_threshold = @OUTLINE_THRESHOLD@,
     color base_color = @BASE_COLOR@,
+    string base_color_texture = ""
+        [[ string widget = "filename",
+           string help = "Image for the base colour (replaces base_color where set), looked up at (u, 1 - v)" ]],
     float shade_intensity = @SHADE_INTENSITY@,
     float highlight_intensity = @HIGHLIGHT_INTENSITY@,
     color outline_color = @OUTLINE_COLOR@,
+    int linear_output = 0 [[ string widget = "checkBox",
+        string help = "0: Cout holds display (sRGB) values, as the rig's colours are; 1: Cout decoded to scene-linear Rec.709 (sRGB curve removed)" ]],
 @SHADOW_PARAMS@    int edit_key_start[@E@] = @EDIT_KEY_START@,
     int edit_key_count[@E@] = @EDIT_KEY_COUNT@,
     int edit_projection[@E@] = @EDIT_PROJECTION@,
@@ -368,14 +376,21 @@ shader @NAME@(
         tone = 2.0;
     if (use_outline && dot(n, vdir) < outline_threshold)
         tone = 3.0;
+    color base = base_color;
+    if (base_color_texture != "")
+        base = texture(base_color_texture, u, 1.0 - v, "wrap", "periodic");  // image rows top down: t = 1 - v
     if (tone == 0.0)
-        Cout = base_color * shade_intensity;
+        Cout = base * shade_intensity;
     else if (tone == 1.0)
-        Cout = base_color;
+        Cout = base;
     else if (tone == 2.0)
-        Cout = base_color + (color(1.0) - base_color) * highlight_intensity;
+        Cout = base + (color(1.0) - base) * highlight_intensity;
     else
         Cout = outline_color;
+    if (linear_output) {  // the sRGB curve removed, channel by channel
+        for (int i = 0; i < 3; ++i)
+            Cout[i] = Cout[i] <= 0.04045 ? Cout[i] / 12.92 : pow((Cout[i] + 0.055) / 1.055, 2.4);
+    }
 }
 """
 
