@@ -110,10 +110,10 @@ def render(
     out: Path = typer.Option(..., "-o", "--out", help="Output PNG (RGBA, alpha 0 off the mesh); with several lights, a contact sheet."),
     light: Optional[list[str]] = typer.Option(None, "--light", metavar="X,Y,Z", help="Direction towards the light, X,Y,Z in rig space; repeat it for a contact sheet of several lights."),
     azimuth: Optional[float] = typer.Option(None, "--azimuth", help="Light azimuth in degrees (with --elevation)."),
-    elevation: Optional[float] = typer.Option(None, "--elevation", help="Light elevation in degrees (of --azimuth, or of --sweep: default 30)."),
+    elevation: Optional[float] = typer.Option(None, "--elevation", help="Light elevation in degrees (of --azimuth, or of --sweep).", show_default="30 with --sweep"),
     sweep: Optional[str] = typer.Option(None, "--sweep", metavar="AZ0:AZ1:N", help="N lights at azimuths from AZ0 to AZ1 degrees (both included) at --elevation, on one contact sheet, rendered in one call."),
-    camera: Optional[Path] = typer.Option(None, "--camera", help="Camera JSON, or a job file (its camera); default: frame the whole mesh from the front."),
-    size: Optional[str] = typer.Option(None, "--size", metavar="WxH", help="Image size WIDTHxHEIGHT, e.g. 512x512 (overrides the camera's; default without --camera: 512x512)."),
+    camera: Optional[Path] = typer.Option(None, "--camera", help="Camera JSON, or a job file (its camera).", show_default="frame the whole mesh from the front"),
+    size: Optional[str] = typer.Option(None, "--size", metavar="WxH", help="Image size WIDTHxHEIGHT, e.g. 512x512 (overrides the camera's).", show_default="the camera's, else 512x512"),
     plain: bool = typer.Option(False, "--plain", help="Render the plain toon: the rig's toon bands without its edits."),
     backend: str = typer.Option("mitsuba", "--backend", metavar=BACKEND_CHOICES, help="G-buffer backend."),
     frame: Optional[float] = typer.Option(None, "--frame", help="Frame number, for a rig driven by frame."),
@@ -154,7 +154,7 @@ def demo(
 def paintover(
     job: Path = typer.Argument(..., help="The job file (JSON)."),
     out: Path = typer.Option(..., "-o", "--out", help="Folder for the templates and their job.json."),
-    backend: Optional[str] = typer.Option(None, "--backend", metavar=BACKEND_CHOICES, help="G-buffer backend (default: the job's fit.backend, mitsuba)."),
+    backend: Optional[str] = typer.Option(None, "--backend", metavar=BACKEND_CHOICES, help="G-buffer backend.", show_default="the job's fit.backend, mitsuba"),
     force: bool = typer.Option(False, "--force", help="Replace paintings too with fresh templates (the paintings are lost)."),
 ) -> None:
     """Render, per keyframe, the plain toon template to paint over, and DIR/job.json pointing at it.
@@ -179,10 +179,10 @@ def paintover(
 @app.command("fit")
 def fit_cmd(
     job: Path = typer.Argument(..., help="The job file (JSON)."),
-    out: Path = typer.Option(..., "-o", "--out", help="Folder for rig.json, report.html and images."),
+    out: Path = typer.Option(..., "-o", "--out", help="Folder for rig.json, report.html and images (an earlier fit there is moved to DIR/history/NNN/)."),
     init: Optional[Path] = typer.Option(None, "--init", help="Start from this rig; its edits marked locked keep their values, and the output keeps its edit order."),
-    name: Optional[str] = typer.Option(None, "--name", help="The rig's name (default: the job's name; for a job.json without one, the mesh's stem); export names its files and prims after it."),
-    min_iou: Optional[float] = typer.Option(None, "--min-iou", help="Exit 1 when a key's shadow IoU is below this (default: the job's fit.min_iou, 0.9)."),
+    name: Optional[str] = typer.Option(None, "--name", help="The rig's name; export names its files and prims after it.", show_default="the job's name; for a job.json without one, the mesh's stem"),
+    min_iou: Optional[float] = typer.Option(None, "--min-iou", help="Exit 1 when a key's shadow IoU is below this.", show_default="the job's fit.min_iou, 0.9"),
     allow_unpainted: bool = typer.Option(False, "--allow-unpainted", help="Fit even when no target differs from the plain toon (untouched templates): still a warning, and the exit code is the fit's."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress output."),
     as_json: bool = typer.Option(False, "--json", help="Print a machine-readable summary on stdout."),
@@ -253,7 +253,7 @@ def export_cmd(
     rig: Path = typer.Argument(..., help="The rig file (JSON)."),
     to: str = typer.Option(..., "--to", metavar=EXPORT_CHOICES, help="The application to export for."),
     out: Path = typer.Option(..., "-o", "--out", help="Output folder (created)."),
-    name: Optional[str] = typer.Option(None, "--name", help="The name to export under (default: the rig's name, which fit takes from the job); files, prims and shaders are named after it."),
+    name: Optional[str] = typer.Option(None, "--name", help="The name to export under: files, prims and shaders are named after it.", show_default="the rig's name, which fit takes from the job"),
     blend: bool = typer.Option(False, "--blend", help="With --to blender: also build DIR/<rig>.blend with the bpy module ($SHADINGRIG_BPY_PYTHON)."),
 ) -> None:
     """Export a rig for Blender, USD pipelines, OSL renderers or Maya."""
@@ -322,13 +322,13 @@ def examples_copy(
 def batch_cmd(
     manifest: Path = typer.Argument(..., help="The manifest: a JSON list, or JSON lines, of job files (paths relative to it), each a path or {\"job\": ..., \"name\": ..., \"overrides\": {...}}."),
     out: Path = typer.Option(..., "-o", "--out", help="The batch folder: DIR/<job>/ (rig.json, report.html, log.txt, done.json) per job and DIR/summary.json."),
-    workers: Optional[int] = typer.Option(None, "--workers", "-j", help="Worker processes of the local pool or of --dask local (default: the cores)."),
+    workers: Optional[int] = typer.Option(None, "--workers", "-j", help="Worker processes of the local pool or of --dask local.", show_default="the cores"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Submit to the Dask scheduler at tcp://HOST:PORT (start its workers with `shadingrig dask-worker`)."),
     dask: Optional[str] = typer.Option(None, "--dask", help="'local': start a Dask LocalCluster on this machine (for testing the Dask path)."),
     force: bool = typer.Option(False, "--force", help="Fit every job again, also those whose finished output matches their inputs."),
     retries: int = typer.Option(1, "--retries", help="Times a job runs again after its worker process died (on Dask: the scheduler's allowed-failures)."),
     timeout: Optional[float] = typer.Option(None, "--timeout", help="Seconds a job may take on the local pool before its worker is stopped and the job failed."),
-    min_iou: Optional[float] = typer.Option(None, "--min-iou", help="A key below this shadow IoU makes its job low_iou (default: each job's)."),
+    min_iou: Optional[float] = typer.Option(None, "--min-iou", help="A key below this shadow IoU makes its job low_iou.", show_default="each job's"),
     quiet: bool = typer.Option(False, "--quiet", help="No progress output and no table."),
     as_json: bool = typer.Option(False, "--json", help="Print the batch summary as JSON on stdout instead of the table."),
 ) -> None:

@@ -43,10 +43,14 @@ def example_epilog(line: str) -> str:
 
 
 def _polish_params(command: Any, ctx: Any) -> None:
-    """Flags without a type column, choices as ``a|b|c`` (no ``<...>``)."""
+    """Flags without a type column, choices as ``a|b|c`` (no ``<...>``), a default given in words
+    (``show_default="the job's"``) as ``[default: the job's]``."""
     for p in command.get_params(ctx):
         if getattr(p, "_shadingrig_polished", False):
             continue
+        if isinstance(getattr(p, "show_default", None), str):  # a default in words: [default: the job's], no (...)
+            text = p.show_default
+            p._get_default_string = lambda *a, _text=text, **k: _text
         if getattr(p, "is_flag", False) and p.metavar is None:
             p.metavar = ""
         else:

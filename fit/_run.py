@@ -149,7 +149,7 @@ def keep_earlier_fit(out: Path) -> Path | None:
                 Rig.load(src).save(dest / n)
                 src.unlink()
                 continue
-            except (ShadingRigError, OSError):
+            except Exception:  # noqa: BLE001 - whatever the earlier rig is, it is kept: moved as it is below
                 pass
         if n == "summary.json":
             try:
@@ -255,6 +255,8 @@ def run_job(
     out = check_output_folder(out_dir)
     rig_name = job.name if name is None else name
     check_rig_name(rig_name)
+    if (out / HISTORY).exists() and not (out / HISTORY).is_dir():
+        raise ShadingRigError(f"{out / HISTORY} is a file: earlier fits are kept in that folder; move the file away")
     mesh = load_mesh(job.mesh_path)
     warnings: list[str] = []
     notes: list[str] = []

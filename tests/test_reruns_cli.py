@@ -327,3 +327,34 @@ def test_init_rig_comes_back_in_its_order_with_its_locked_fields(painted, tmp_pa
     assert [e["name"] for e in edits] == ["brow", "cheek", "chin", "edit_09"]  # the init's order, new edits after
     assert [e.get("locked") for e in edits] == [False, True, None, None]  # as the init rig said them
     assert Rig.load(out / "rig.json").edit("cheek").keys == Rig.load(init_path).edit("cheek").keys  # locked: as given
+
+
+# ------------------------------------------------------------------------- with the real solve
+def test_a_real_refit_with_init_keeps_order_locked_false_and_the_earlier_fit(painted, tmp_path):
+    """The solve not stubbed (32², one key): fit, then refit into the same folder from the first rig with a
+    free copy of its first edit put first (``locked: false``) and its own edits locked after it: the output
+    keeps that order (the solve returns locked edits first) and those fields, the locked keys bit for bit,
+    and the first fit is kept in history/001."""
+    job = json.loads((painted["paint"] / "job.json").read_text())
+    job["mesh"] = str(MESH_PATH)
+    job["fit"].update({"max_edits": 3, "loo": False})
+    job["keyframes"] = [dict(k, target="paint/" + k["target"]) for k in job["keyframes"]]
+    job_path = painted["paint"].parent / "small_fit.json"
+    job_path.write_text(json.dumps(job))
+    out = tmp_path / "fitted"
+    r = run("fit", job_path, "-o", out, "--quiet", "--min-iou", "0")
+    assert r.exit_code == 0, (r.output, r.exception)
+    first = json.loads((out / "rig.json").read_text())
+    assert first["name"] == "suzanne" and first["edits"]
+    edits = [dict(first["edits"][0], name="extra", locked=False)] + [dict(e, locked=True) for e in first["edits"]]
+    init = dict(first, edits=edits, mesh=dict(first["mesh"], path=str(MESH_PATH)))
+    init_path = tmp_path / "init.json"
+    init_path.write_text(json.dumps(init))
+    r = run("fit", job_path, "-o", out, "--init", init_path, "--quiet", "--min-iou", "0")
+    assert r.exit_code == 0, (r.output, r.exception)
+    again = json.loads((out / "rig.json").read_text())
+    assert [(e["name"], e.get("locked")) for e in again["edits"]][: len(edits)] == [(e["name"], e["locked"]) for e in edits]
+    for e in first["edits"]:
+        assert Rig.load(out / "rig.json").edit(e["name"]).keys == Rig.load(init_path).edit(e["name"]).keys
+    earlier = json.loads((out / "history" / "001" / "rig.json").read_text())
+    assert earlier["edits"] == first["edits"] and Path(Rig.load(out / "history" / "001" / "rig.json").mesh_path) == MESH_PATH
