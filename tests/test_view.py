@@ -233,15 +233,17 @@ def test_parity_frame_driven(tmp_path, page):
     assert agreement(render_tones(rig, gb, L, cam, 3.0), render_tones(rig, gb, L, cam, 17.5)) < 0.995  # frames differ
 
 
-def test_parity_inline_blend(tmp_path, page):
-    """Without float render targets the key blend runs inside the shading pass: the same image."""
+@pytest.mark.parametrize("blend, where", [("pass", "uniform buffer"), ("texture", "texture"), ("inline", "inline")])
+def test_parity_where_the_blend_goes(tmp_path, page, blend, where):
+    """The blend pass's output in a uniform buffer (the default), in a float texture (rigs with more edits than
+    a uniform block holds), or the key blend inside the shading pass (no float render targets): one image."""
     rig, cam = _model_rig("spot", 3, 3, seed=5)
     mesh = load_mesh(rig.mesh_path)
     html = write_page(tmp_path, rig, mesh)
-    open_view(page, html, camera=cam.to_dict(), ui="0", blend="inline")
-    assert page.evaluate("shadingrig.blendPass") is False
+    open_view(page, html, camera=cam.to_dict(), ui="0", blend=blend)
+    assert page.evaluate("shadingrig.paramsIn") == where
     k = [np.asarray(x.light) for x in rig.edits[0].keys]
-    check_parity(page, rig, mesh, cam, [(unit(k[0] + k[1] + k[2]), None), (k[1], None)], "inline blend")
+    check_parity(page, rig, mesh, cam, [(unit(k[0] + k[1] + k[2]), None), (k[1], None)], f"blend {blend}")
 
 
 # ---------------------------------------------------------------- interaction
@@ -251,8 +253,12 @@ def test_drag_the_light(tmp_path, page):
     mesh = load_mesh(rig.mesh_path)
     cam = Camera.from_dict(CAMERA)
     html = write_page(tmp_path, rig, mesh)
-    page.set_viewport_size({"width": 560, "height": 360})
-    open_view(page, html, camera=cam.to_dict(), light=unit((-0.7, 0.4, -0.3)), locators="1")
+    page.set_viewport_size({"width": 900, "height": 560})
+    view = {k: v for k, v in cam.to_dict().items() if k not in ("width", "height")}  # the canvas fills the page
+    open_view(page, html, camera=view, light=unit((-0.7, 0.4, -0.3)), locators="1")
+    size = page.evaluate("[document.getElementById('sr-canvas').width, document.getElementById('sr-canvas').height]")
+    assert size[0] > 500 and size[1] > 500
+    cam = cam.with_size(*size)
     gb = gbuffer(mesh, cam)
     before = read_tones(page)
     L0 = np.asarray(page.evaluate("shadingrig.state.light"))
@@ -290,6 +296,10 @@ def test_drag_the_light(tmp_path, page):
     page.mouse.click(box["x"] + sx, box["y"] + sy)
     page.wait_for_timeout(100)
     assert np.allclose(page.evaluate("shadingrig.state.light"), unit(key["light"]), atol=1e-9)
+    page.locator("#sr-influence").check()  # the influence tint changes colours, not tones
+    assert page.evaluate("shadingrig.state.influence") is True
+    assert np.array_equal(read_tones(page), render_tones(rig, gb, unit(key["light"]), cam)) or \
+        agreement(render_tones(rig, gb, unit(key["light"]), cam), read_tones(page)) >= PARITY
     shot = tmp_path / "viewer.png"
     page.screenshot(path=str(shot))
     if os.environ.get("SHADINGRIG_DOCS_IMAGES"):  # the README's screenshot

@@ -48,47 +48,65 @@ vec3 safeNormalize(vec3 v) { float q = dot(v, v); return q > TINY ? v / sqrt(q) 
 
 float smoothstep01(float x) { float c = clamp(x, 0.0, 1.0); return c * c * (3.0 - 2.0 * c); }
 
-// MODEL.md "One edit", steps 1-9: the push B at point p with unit normal n
-float editPush(EditP P, vec3 p, vec3 n, vec3 L) {
-    // 1. frame
+// What of one edit does not change over the surface (MODEL.md "One edit", step 1 and the constants of 3-6):
+// the frame (x, y, z), 1 / (pi sigma), cos and sin of the rotation, lambda and the exponent (2 - s) / 2.
+// The blend pass stores it per edit (7 texels); the shading pass reads it at every pixel.
+struct EditF {
+    vec3 pe; float G;
+    vec3 z; float invPiSigma;
+    vec3 x; float cr;
+    vec3 y; float sr;
+    vec3 po; float kn;
+    float bulge; float bend; float lam; float vexp;
+    float rho;
+};
+
+EditF prepare(EditP P, vec3 L) {
+    // 1. frame: z towards the locator from the pivot (or the light, projection "light")
     vec3 z = P.proj > 0.5 ? L : safeNormalize(P.pe - P.po);
     vec3 a = abs(dot(uUp, z)) > 0.999 ? uFwd : uUp;
-    vec3 xa = safeNormalize(cross(a, z));
-    vec3 ya = cross(z, xa);
-    // 2. direction to the locator
-    vec3 dv = P.pe - p;
+    vec3 x = safeNormalize(cross(a, z));
+    float ar = radians(P.rot);
+    return EditF(P.pe, P.G, z, 1.0 / (PI * P.sigma), x, cos(ar), cross(z, x), sin(ar), P.po, P.kn,
+                 P.bulge, P.bend, 1.0 - P.alpha, (2.0 - P.s) / 2.0, P.rho);
+}
+
+// MODEL.md "One edit", steps 2-9: the push B at point p with unit normal n. The factors that are often 0
+// (the falloff beyond rho, the normal weight facing away) come first, so that most pixels stop early.
+float editPush(EditF F, vec3 p, vec3 n) {
+    vec3 dv = F.pe - p;
     float dd = dot(dv, dv);
     if (dd <= TINY) return 0.0;
-    vec3 d = dv / sqrt(dd);
-    float dx = dot(d, xa), dy = dot(d, ya), dz = dot(d, z);
+    float dist = sqrt(dd);
+    vec3 d = dv / dist;
+    // 7. distance falloff
+    float omega = smoothstep01((F.rho - dist) / (F.rho / 4.0));
+    if (omega <= 0.0) return 0.0;
+    // 8. normal weight: n' towards the pivot sphere's normal by k_n
+    vec3 sv = p - F.po;
+    float ss = dot(sv, sv);
+    vec3 mixn = ss > TINY ? (1.0 - F.kn) * n + F.kn * (sv / sqrt(ss)) : n;
+    float mm = dot(mixn, mixn);
+    float gamma = mm > TINY ? dot(mixn / sqrt(mm), d) : 0.0;
+    if (gamma <= 0.0) return 0.0;
+    // 2. direction to the locator in the edit's frame
+    float dx = dot(d, F.x), dy = dot(d, F.y), dz = dot(d, F.z);
     float r2 = dx * dx + dy * dy;
     bool nearAxis = r2 < AXIS_EPS2;
     if (nearAxis && dz < 0.0) return 0.0;  // the antipode
     float r = nearAxis ? 1.0 : sqrt(r2);
-    float theta = atan(r, dz);
-    float ratio = nearAxis ? 1.0 + r2 / 6.0 : theta / r;
-    // 3. lit-sphere coordinates
-    float scale = ratio / (PI * P.sigma);
-    float qx = scale * dx, qy = scale * dy;
-    // 4. rotation
-    float ar = radians(P.rot);
-    float ca = cos(ar), sa = sin(ar);
-    float q1 = ca * qx - sa * qy, q2 = sa * qx + ca * qy;
-    // 5. warp, w = (bulge, bend); the hemisphere mask
-    float t = K_W * (P.bulge * q1 + P.bend * q2);
+    float ratio = nearAxis ? 1.0 + r2 / 6.0 : atan(r, dz) / r;
+    // 3. lit-sphere coordinates, 4. rotation
+    float qx = ratio * F.invPiSigma * dx, qy = ratio * F.invPiSigma * dy;
+    float q1 = F.cr * qx - F.sr * qy, q2 = F.sr * qx + F.cr * qy;
+    // 5. warp, w = (bulge, bend); the hemisphere mask |t| < pi/2
+    float t = K_W * (F.bulge * q1 + F.bend * q2);
     if (abs(t) >= HALF_PI) return 0.0;
     float ct = cos(t), st = sin(t);
-    float uw = ct * (q1 - P.bulge) - st * (q2 - P.bend) + P.bulge;
-    float vw = st * (q1 - P.bulge) + ct * (q2 - P.bend) + P.bend;
+    float uw = ct * (q1 - F.bulge) - st * (q2 - F.bend) + F.bulge;
+    float vw = st * (q1 - F.bulge) + ct * (q2 - F.bend) + F.bend;
     // 6. shape
-    float lam = 1.0 - P.alpha;
-    float I = exp(-lam * uw * uw - pow(vw * vw + TINY, (2.0 - P.s) / 2.0) / lam);
-    // 7. distance falloff
-    float omega = smoothstep01((P.rho - length(p - P.pe)) / (P.rho / 4.0));
-    // 8. normal weight
-    vec3 sv = p - P.po;
-    vec3 mixn = dot(sv, sv) > TINY ? (1.0 - P.kn) * n + P.kn * (sv / sqrt(dot(sv, sv))) : n;
-    float gamma = dot(mixn, mixn) > TINY ? max(dot(mixn / sqrt(dot(mixn, mixn)), d), 0.0) : 0.0;
+    float I = exp(-F.lam * uw * uw - pow(vw * vw + TINY, F.vexp) / F.lam);
     // 9. push
-    return P.G * omega * gamma * I;
+    return F.G * omega * gamma * I;
 }

@@ -1,7 +1,7 @@
 // The shading pass: S = n . L + sum_i B_i at each pixel (MODEL.md "Combining edits"), the toon bands and outline.
 in vec3 vPos;
 in vec3 vNormal;
-uniform sampler2D uParams;   // the blend pass's output (4 texels per edit), unless INLINE_BLEND
+uniform sampler2D uParams;   // the blend pass's output (7 texels per edit, EditF), unless INLINE_BLEND
 uniform int uMode;           // 0 the rig, 1 the plain toon, 2 the edit uOnly alone
 uniform int uOnly;
 uniform int uOutput;         // 0 toon colours, 1 tone codes ((tone + 1) * 50 / 255 in red, for tests)
@@ -20,13 +20,25 @@ uniform float uHiI;
 uniform vec3 uOutlineColor;
 out vec4 outColor;
 
-EditP loadEdit(int e) {
-#ifdef INLINE_BLEND
-    return blendEdit(e);
+#ifdef UBO_EDITS
+// the blend pass's output copied into a uniform buffer (readPixels into it, on the GPU): uniform reads are
+// cheaper than texture fetches in software GL
+layout(std140) uniform Edits { vec4 uEdit[7 * UBO_EDITS]; };
+#endif
+
+EditF loadEdit(int e) {
+#if defined(INLINE_BLEND)
+    return prepare(blendEdit(e), uLight);
+#elif defined(UBO_EDITS)
+    int i = 7 * e;
+    vec4 t0 = uEdit[i], t1 = uEdit[i + 1], t2 = uEdit[i + 2], t3 = uEdit[i + 3], t4 = uEdit[i + 4], t5 = uEdit[i + 5];
+    return EditF(t0.xyz, t0.w, t1.xyz, t1.w, t2.xyz, t2.w, t3.xyz, t3.w, t4.xyz, t4.w, t5.x, t5.y, t5.z, t5.w, uEdit[i + 6].x);
 #else
-    vec4 a = texelFetch(uParams, ivec2(0, e), 0), b = texelFetch(uParams, ivec2(1, e), 0);
-    vec4 c = texelFetch(uParams, ivec2(2, e), 0), d = texelFetch(uParams, ivec2(3, e), 0);
-    return EditP(a.xyz, a.w, b.x, b.y, b.z, b.w, c.x, c.y, c.z, c.w, d.xyz, d.w);
+    vec4 t0 = texelFetch(uParams, ivec2(0, e), 0), t1 = texelFetch(uParams, ivec2(1, e), 0);
+    vec4 t2 = texelFetch(uParams, ivec2(2, e), 0), t3 = texelFetch(uParams, ivec2(3, e), 0);
+    vec4 t4 = texelFetch(uParams, ivec2(4, e), 0), t5 = texelFetch(uParams, ivec2(5, e), 0);
+    float rho = texelFetch(uParams, ivec2(6, e), 0).x;
+    return EditF(t0.xyz, t0.w, t1.xyz, t1.w, t2.xyz, t2.w, t3.xyz, t3.w, t4.xyz, t4.w, t5.x, t5.y, t5.z, t5.w, rho);
 #endif
 }
 
@@ -38,7 +50,7 @@ void main() {
     if (uMode != 1) {
         for (int e = 0; e < uNumEdits; ++e) {
             if (uMode == 2 && e != uOnly) continue;
-            B += editPush(loadEdit(e), p, n, uLight);
+            B += editPush(loadEdit(e), p, n);
         }
     }
     S += B;

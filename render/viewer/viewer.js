@@ -107,8 +107,17 @@
   const V = "#version 300 es\n";
   const quadVS = V + "void main() { vec2 q = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));" +
     " gl_Position = vec4(q * 2.0 - 1.0, 0.0, 1.0); }";
+  // where the blended edits go: a uniform buffer (fastest), a float texture (more edits than a uniform block
+  // holds), or nowhere (no float render targets: the blend runs at every pixel)
+  const PARAM_TEXELS = 7;  // the blend pass's texels per edit (blend.frag.glsl)
+  const uboEdits = floatTargets && D.edits.length > 0 && Q.get("blend") !== "texture" &&
+    16 * PARAM_TEXELS * D.edits.length <= gl.getParameter(gl.MAX_UNIFORM_BLOCK_SIZE);
+  api.paramsIn = !floatTargets ? "inline" : uboEdits ? "uniform buffer" : "texture";
+  const defines = !floatTargets ? "#define INLINE_BLEND\n" : uboEdits ? `#define UBO_EDITS ${D.edits.length}\n` : "";
   const shade = program(V + src("sr-shade-vert"),
-    V + (floatTargets ? "" : "#define INLINE_BLEND\n") + src("sr-model") + (floatTargets ? "" : src("sr-blend")) + src("sr-shade-frag"));
+    V + defines + src("sr-model") + (floatTargets ? "" : src("sr-blend")) + src("sr-shade-frag"));
+  // the depth pass: the mesh's depth first, so that the shading pass shades each pixel once (no overdraw)
+  const depthOnly = program(V + src("sr-shade-vert"), V + "precision highp float;\nout vec4 o;\nvoid main() { o = vec4(0.0); }");
   const blend = floatTargets ? program(quadVS, V + src("sr-model") + src("sr-blend") + src("sr-blend-frag")) : null;
   marks.compiled = performance.now();
 
@@ -123,13 +132,20 @@
   gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA32F, 2048, rows, 0, gl.RGBA, gl.FLOAT, padded);
   for (const [k, v] of [[gl.TEXTURE_MIN_FILTER, gl.NEAREST], [gl.TEXTURE_MAG_FILTER, gl.NEAREST]]) gl.texParameteri(gl.TEXTURE_2D, k, v);
   const nE = Math.max(1, D.edits.length);
-  let paramTex = null, paramFbo = null;
+  let paramTex = null, paramFbo = null, paramUbo = null;
   if (floatTargets) {
     paramTex = gl.createTexture();
     gl.activeTexture(gl.TEXTURE1);
     gl.bindTexture(gl.TEXTURE_2D, paramTex);
-    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA32F, 4, nE, 0, gl.RGBA, gl.FLOAT, null);
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA32F, PARAM_TEXELS, nE, 0, gl.RGBA, gl.FLOAT, null);
     for (const [k, v] of [[gl.TEXTURE_MIN_FILTER, gl.NEAREST], [gl.TEXTURE_MAG_FILTER, gl.NEAREST]]) gl.texParameteri(gl.TEXTURE_2D, k, v);
+    if (uboEdits) {
+      paramUbo = gl.createBuffer();
+      gl.bindBuffer(gl.PIXEL_PACK_BUFFER, paramUbo);
+      gl.bufferData(gl.PIXEL_PACK_BUFFER, 16 * PARAM_TEXELS * nE, gl.DYNAMIC_COPY);
+      gl.bindBuffer(gl.PIXEL_PACK_BUFFER, null);
+      gl.uniformBlockBinding(shade.p, gl.getUniformBlockIndex(shade.p, "Edits"), 0);
+    }
     paramFbo = gl.createFramebuffer();
     gl.bindFramebuffer(gl.FRAMEBUFFER, paramFbo);
     gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, paramTex, 0);
@@ -140,11 +156,11 @@
   const M = D.mesh;
   const vao = gl.createVertexArray();
   gl.bindVertexArray(vao);
-  for (const [name, b64] of [["aPos", M.vertices], ["aNormal", M.normals]]) {
+  // attribute slots 0 and 1 (shade.vert.glsl's layout), for both programs
+  for (const [loc, b64] of [[0, M.vertices], [1, M.normals]]) {
     const buf = gl.createBuffer();
     gl.bindBuffer(gl.ARRAY_BUFFER, buf);
     gl.bufferData(gl.ARRAY_BUFFER, new Float32Array(b64bytes(b64).buffer), gl.STATIC_DRAW);
-    const loc = gl.getAttribLocation(shade.p, name);
     gl.enableVertexAttribArray(loc);
     gl.vertexAttribPointer(loc, 3, gl.FLOAT, false, 0, 0);
   }
@@ -229,27 +245,49 @@
     gl.useProgram(blend.p);
     setModelUniforms(blend.u);
     gl.bindFramebuffer(gl.FRAMEBUFFER, paramFbo);
-    gl.viewport(0, 0, 4, nE);
+    gl.viewport(0, 0, PARAM_TEXELS, nE);
     gl.disable(gl.DEPTH_TEST);
     gl.drawArrays(gl.TRIANGLES, 0, 3);
+    if (paramUbo) {  // copied on the GPU, row e of the target to texels 7e .. 7e + 6 of the buffer
+      gl.bindBuffer(gl.PIXEL_PACK_BUFFER, paramUbo);
+      gl.readPixels(0, 0, PARAM_TEXELS, nE, gl.RGBA, gl.FLOAT, 0);
+      gl.bindBuffer(gl.PIXEL_PACK_BUFFER, null);
+    }
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
   }
 
+  let depthPass = Q.get("depthpass") !== "0";
+  api.setDepthPass = (on) => { depthPass = !!on; };
   function draw(output) {
     runBlend();
-    const w = canvas.width, h = canvas.height, t = D.toon, u = shade.u;
+    const w = canvas.width, h = canvas.height, t = D.toon, u = shade.u, m = viewProj(S.cam, w, h);
     gl.viewport(0, 0, w, h);
     gl.clearColor(0, 0, 0, 0);
     gl.enable(gl.DEPTH_TEST);
+    gl.depthMask(true);
+    gl.depthFunc(gl.LESS);
     gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+    gl.bindVertexArray(vao);
+    // 1. depth only
+    if (depthPass) {
+      gl.colorMask(false, false, false, false);
+      gl.useProgram(depthOnly.p);
+      gl.uniformMatrix4fv(depthOnly.u.uViewProj, false, m);
+      gl.drawElements(gl.TRIANGLES, nIndex, gl.UNSIGNED_INT, 0);
+    }
+    // 2. shading, where the depth is the nearest
+    gl.colorMask(true, true, true, true);
+    gl.depthMask(false);
+    gl.depthFunc(gl.LEQUAL);
     gl.useProgram(shade.p);
     setModelUniforms(u);
-    if (floatTargets) {
+    if (floatTargets && !paramUbo) {
       gl.activeTexture(gl.TEXTURE1);
       gl.bindTexture(gl.TEXTURE_2D, paramTex);
       gl.uniform1i(u.uParams, 1);
     }
-    gl.uniformMatrix4fv(u.uViewProj, false, viewProj(S.cam, w, h));
+    if (paramUbo) gl.bindBufferBase(gl.UNIFORM_BUFFER, 0, paramUbo);
+    gl.uniformMatrix4fv(u.uViewProj, false, m);
     gl.uniform1i(u.uMode, D.edits.length ? S.mode : 1);
     gl.uniform1i(u.uOnly, S.only);
     gl.uniform1i(u.uOutput, output);
@@ -266,19 +304,19 @@
     gl.uniform1f(u.uShadeI, t.shade_intensity);
     gl.uniform1f(u.uHiI, t.highlight_intensity);
     gl.uniform3fv(u.uOutlineColor, t.outline_color);
-    gl.bindVertexArray(vao);
     gl.drawElements(gl.TRIANGLES, nIndex, gl.UNSIGNED_INT, 0);
     gl.bindVertexArray(null);
+    gl.depthMask(true);
   }
 
   // the blended locators, read back from the blend pass (rig space)
   function locators() {
     if (!floatTargets || D.edits.length === 0) return [];
     gl.bindFramebuffer(gl.FRAMEBUFFER, paramFbo);
-    const px = new Float32Array(4 * 4 * nE);
-    gl.readPixels(0, 0, 4, nE, gl.RGBA, gl.FLOAT, px);
+    const px = new Float32Array(4 * nE);
+    gl.readPixels(0, 0, 1, nE, gl.RGBA, gl.FLOAT, px);  // texel 0 of each edit: [pe, G]
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
-    return D.edits.map((e, i) => ({ name: e.name, position: [px[16 * i], px[16 * i + 1], px[16 * i + 2]], gain: px[16 * i + 3] }));
+    return D.edits.map((e, i) => ({ name: e.name, position: [px[4 * i], px[4 * i + 1], px[4 * i + 2]], gain: px[4 * i + 3] }));
   }
   api.locators = () => { runBlend(); return locators(); };
 
