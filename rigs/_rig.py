@@ -189,6 +189,8 @@ class Rig:
     ``mesh_path`` is stored relative to the rig file on disk; in memory it is
     whatever was given (``Rig.load`` makes it absolute). ``fit`` is the
     fitter's free-form record, kept as it is through load and save.
+    ``units`` (optional, a key of ``UNITS``) says what one mesh unit is, for
+    the exporters; ``None`` (files without it) is ``DEFAULT_UNITS``.
     """
 
     edits: tuple[Edit, ...]

@@ -836,6 +836,16 @@ def test_export_writes_the_jobs_camera_beside_the_rig(tmp_path):
     assert not any(p.name.endswith(".camera.json") for p in gone)
 
 
+def test_addon_units_are_the_rig_formats():
+    """The add-on's copy of the units table (it imports nothing of shadingrig) is rigs._rig.UNITS."""
+    from shadingrig.rigs._rig import UNITS
+
+    tree = ast.parse(addon_source())
+    copy = next(ast.literal_eval(n.value) for n in tree.body
+                if isinstance(n, ast.Assign) and any(getattr(t, "id", None) == "UNITS" for t in n.targets))
+    assert copy == UNITS
+
+
 def test_no_bpy_python_says_what_to_install(tmp_path, monkeypatch):
     from shadingrig.rigs._errors import ShadingRigError
     from shadingrig.rigs.export import _blender
@@ -919,6 +929,7 @@ for o in scene.objects:
 res["empties"] = emps
 toon_defaults = {p: rig.id_properties_ui(p).as_dict().get("default") for p in ("shadow_threshold", "base_color", "shade_intensity")}
 res["toon_defaults"] = toon_defaults
+res["units"] = [scene.unit_settings.system, scene.unit_settings.scale_length]
 print("RESULT " + json.dumps(res))
     '''
 )
@@ -932,16 +943,17 @@ def clean_scene(tmp_path_factory):
     from shadingrig.render import load_mesh
 
     tmp = tmp_path_factory.mktemp("blender_clean")
-    rig = Rig.load(suzanne_rig(tmp / "rig.json"))
+    rig = Rig.load(suzanne_rig(tmp / "rig.json")).replace(units="cm")
     cam = camera(load_mesh(MESHES / "suzanne.obj"), 96).with_size(120, 90)
     (tmp / "job.json").write_text(json.dumps({"camera": cam.to_dict()}))
-    paths = export_rig(rig.replace(fit={"job": str(tmp / "job.json")}), "blender", tmp / "out", build_blend=True,
-                       python=bpy_python())
+    rig = rig.replace(fit={"job": str(tmp / "job.json")})
+    paths = export_rig(rig, "blender", tmp / "out", build_blend=True, python=bpy_python())
     blend = paths[-1]
     (tmp / "look.py").write_text(CLEAN)
     proc = run_bpy([tmp / "look.py", "--", blend])
     res = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("RESULT "))[7:])
-    return {"res": res, "rig": rig, "camera": cam, "blend": blend}
+    run_bpy([tmp / "out" / ADDON_NAME, "--", "--write-back", blend, tmp / "back.json"])
+    return {"res": res, "rig": rig, "camera": cam, "blend": blend, "back": Rig.load(tmp / "back.json")}
 
 
 @pytest.mark.slow
@@ -989,6 +1001,10 @@ def test_blender_scene_camera_sun_paths_and_defaults(clean_scene):
         assert d["radius"] == pytest.approx(diag, rel=1e-6)
     assert res["toon_defaults"] == {"shadow_threshold": 0.0, "base_color": pytest.approx([0.8, 0.8, 0.8]),
                                     "shade_intensity": 0.5}
+    # the rig's units as the scene's unit scale; written back with the rest, the rig is the same
+    assert res["units"] == ["METRIC", pytest.approx(0.01)]
+    back = clean_scene["back"]
+    assert back.units == "cm" and back.replace(mesh_path=None) == rig.replace(mesh_path=None)
 
 
 @pytest.mark.slow

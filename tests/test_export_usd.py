@@ -342,8 +342,13 @@ def test_usd_units_kind_and_no_absolute_paths(tmp_path, spot):
     stage = Usd.Stage.Open(str(plain))
     assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0 and stage.HasAuthoredMetadata("metersPerUnit")
     assert not stage.GetDefaultPrim().HasAttribute("shadingRig:units") and read_usd_rig(plain).units is None
-    inches = Usd.Stage.Open(str(export_checked(fitted_rig(spot, units="in"), tmp_path / "in")))
+    inches_path = export_checked(fitted_rig(spot, units="in"), tmp_path / "in")
+    inches = Usd.Stage.Open(str(inches_path))
     assert UsdGeom.GetStageMetersPerUnit(inches) == 0.0254
+    inches.GetDefaultPrim().GetAttribute("shadingRig:units").Set("furlong")
+    inches.GetRootLayer().Save()
+    with pytest.raises(Exception, match="shadingRig:units 'furlong' is unknown"):
+        read_usd_rig(inches_path)
 
 
 def test_rig_units_field_loads_and_older_files_still_load(tmp_path, spot):

@@ -114,6 +114,9 @@ KEY_RANGES = {
     "normal_smoothing": (0.0, 1.0, "Pulls the normal towards the pivot sphere"),
 }
 
+UNITS = {"mm": 0.001, "cm": 0.01, "dm": 0.1, "m": 1.0, "km": 1000.0, "in": 0.0254, "ft": 0.3048}
+"""A rig's ``units`` → metres per unit (shadingrig's ``rigs._rig.UNITS``): the scene's unit scale."""
+
 UP_AXES = {"Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 FORWARD_AXES = {"Y": (0.0, 0.0, 1.0), "Z": (0.0, -1.0, 0.0)}
 
@@ -766,27 +769,10 @@ class Nodes:
 
 
 def _layout(tree, dx=190.0, dy=150.0):
-    """Place nodes in columns by their depth from the sources (for a readable tree)."""
-    incoming = {n.name: [] for n in tree.nodes}
-    for link in tree.links:
-        incoming[link.to_node.name].append(link.from_node.name)
-    depth = {}
-
-    def d(name, seen=()):
-        if name in depth:
-            return depth[name]
-        if name in seen:
-            return 0
-        v = 1 + max((d(m, seen + (name,)) for m in incoming[name]), default=-1)
-        depth[name] = v
-        return v
-
-    rows = {}
+    """Place nodes in columns by their depth from the sources (for a readable tree; see ``_block``)."""
+    pos, _, _ = _block(list(tree.nodes), tree.links, dx, dy)
     for n in tree.nodes:
-        col = d(n.name)
-        r = rows.get(col, 0)
-        rows[col] = r + 1
-        n.location = (col * dx, -r * dy)
+        n.location = pos[n.name]
 
 
 def edit_group():
@@ -1204,6 +1190,12 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True, camera=Non
     # material
     mat = build_material(name, obj, sun, rig, empties)
     me.materials.append(mat)
+    units = raw.get("units")
+    if units is not None:  # lengths shown in the rig's units: one Blender unit is one mesh unit
+        if units not in UNITS:
+            raise ShadingRigError(f"{rig_path}: units must be one of {', '.join(UNITS)}, got {units!r}")
+        scene.unit_settings.system = "IMPERIAL" if units in ("in", "ft") else "METRIC"
+        scene.unit_settings.scale_length = UNITS[units]
     if setup_view:
         scene.view_settings.view_transform = "Standard"
         scene.view_settings.look = "None"
@@ -1717,6 +1709,8 @@ def rig_dict(obj, base_dir=None):
     out = {"format": "shadingrig.rig", "version": MODEL_VERSION}
     if raw.get("name") is not None:
         out["name"] = raw["name"]
+    if raw.get("units") is not None:
+        out["units"] = raw["units"]
     mesh = dict(raw.get("mesh") or {})
     mpath = obj.get("mesh_path", mesh.get("path"))
     if mpath is not None and mpath.startswith("//"):
