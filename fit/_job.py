@@ -27,6 +27,7 @@ import difflib
 import json
 import math
 import os
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from functools import lru_cache
@@ -43,6 +44,7 @@ from ..rigs._atomic import write_text_atomic
 from ..rigs._jsonfile import read_json
 from ..rigs._errors import ProblemsError, ShadingRigError, why_not_a_file
 from ..rigs._lights import normalize_light
+from ..rigs._limits import NAME_MAX
 from ..rigs._rig import KEY_PARAMS, Toon
 from ..rigs._schema import SAME_LIGHT_EPS, json_path
 from ._targets import TONE_NAMES
@@ -87,6 +89,10 @@ class FitOptions:
       where the rig is still wrong, the smallest region seeded and the
       smallest change an edit must make to be kept, as fractions of the
       key's pixels); ``None`` keeps the solver's default.
+    - ``names``: ``(name the fit gives, name wanted)`` pairs (the job's
+      ``"names": {"shadow_upper_left_front": "brow_shadow"}``), applied after
+      the fit (``fit._names``); each new name one line of 1 to 256 printable
+      characters, no two alike.
 
     A key of the block not named here is refused ("did you mean ...").
 
@@ -102,9 +108,11 @@ class FitOptions:
     reseed_rounds: int | None = None
     min_region_fraction: float | None = None
     prune_fraction: float | None = None
+    names: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         problems = _fit_problems(self.max_edits, self.free, self.min_iou, self.backend, self.seed, "fit")
+        problems += _names_problems(self.names)
         if not isinstance(self.loo, bool):
             problems.append(f"fit.loo must be true or false, got {self.loo!r}")
         r = self.reseed_rounds
@@ -137,6 +145,11 @@ class FitOptions:
             raise ShadingRigError("; ".join(_unknown_fit_key(k, known) for k in unknown))
         if "free" in d:
             d["free"] = tuple(d["free"])
+        if "names" in d:
+            n = d["names"]
+            if not isinstance(n, Mapping):
+                raise ShadingRigError(f"fit.names must be an object of edit name → new name, got {n!r}")
+            d["names"] = tuple((str(k), v) for k, v in n.items())
         return cls(**d)
 
     def to_dict(self) -> dict[str, Any]:
@@ -152,7 +165,26 @@ class FitOptions:
         for name in ("reseed_rounds", "min_region_fraction", "prune_fraction"):
             if getattr(self, name) is not None:
                 d[name] = getattr(self, name)
+        if self.names:
+            d["names"] = dict(self.names)
         return d
+
+
+def _names_problems(names: Any) -> list[str]:
+    """What is wrong with a ``fit.names`` map (as ``(old, new)`` pairs): new names one line of 1 to 256 printable
+    characters (MODEL.md's edit names), no two alike."""
+    if not isinstance(names, tuple) or not all(isinstance(p, tuple) and len(p) == 2 for p in names):
+        return [f"fit.names must be an object of edit name → new name, got {names!r}"]
+    problems = []
+    for old, new in names:
+        if not isinstance(new, str) or not new.strip() or len(new) > NAME_MAX or re.search(r"[\x00-\x1f\x7f]", new):
+            problems.append(f"fit.names: the new name of {old!r} must be one line of 1 to {NAME_MAX} printable "
+                            f"characters, got {new!r}")
+    new_names = [n for _, n in names]
+    twice = sorted({n for n in new_names if isinstance(n, str) and new_names.count(n) > 1})
+    if twice:
+        problems.append(f"fit.names: two edits cannot both be called {', '.join(map(repr, twice))}")
+    return problems
 
 
 def _resolved(p: Path) -> Path:

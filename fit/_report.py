@@ -15,7 +15,16 @@ shadow but the painting is lit, blue where the fit is lit but the painting
 is shadow, orange where they disagree between lit and highlight.
 
 Images are enlarged by a whole factor (nearest neighbour) to about 384
-pixels so that the locators' names can be read.
+pixels so that the locators' names can be read. No label covers another
+(:func:`draw_locators` places each beside its marker where there is room,
+with a leader line when it had to move). Misfits (:func:`misfits`: regions
+of wrong pixels at least 2 pixels thick and ``MISFIT_FRACTION`` of the key)
+are circled and numbered in the difference image. Every solve status is
+shown with what it means and whether to worry (:data:`STATUS_TEXT`).
+
+*Edits* (``fit._cards``): one card per edit, ``edit_<name>.png`` and its
+section: what it does, where, the painted regions it serves, its values at
+each key.
 
 *Between keys* (:class:`PairReport`, one per pair of neighbouring keys): a
 strip ``<a>__<b>_between.png``, two rows (the fitted rig above, the plain toon
@@ -45,6 +54,7 @@ import numpy as np
 from jaxtyping import Bool, Float, Int, UInt8
 
 from ..rigs._atomic import write_bytes_atomic, write_text_atomic
+from ._cards import CARD_CSS, EditCard, card_image, card_stem, cards_html
 from ._targets import png_bytes
 
 TONE_COLOURS: dict[int, tuple[int, int, int, int]] = {
@@ -254,13 +264,79 @@ def _sign(g: float) -> int:
     return 1 if g > 0 else (-1 if g < 0 else 0)
 
 
-def draw_locators(rgba: UInt8[np.ndarray, "h w 4"], locators: Sequence[Locator], scale: int) -> UInt8[np.ndarray, "h w 4"]:
+def _free_spot(boxes: list[tuple[float, float, float, float]], x: float, y: float, tw: float, th: float, w: int, h: int,
+               r: int) -> tuple[float, float]:
+    """Where a label of ``tw × th`` pixels goes beside a marker at ``(x, y)`` without covering one already placed.
+
+    Tried in order: right of the marker, left of it, then the same rows stepped down and up by a line at a
+    time; the first that stays in the image and overlaps no box in ``boxes`` wins (else right of the marker).
+    """
+
+    def fits(tx: float, ty: float) -> bool:
+        if tx < 0 or ty < 0 or tx + tw > w or ty + th > h:
+            return False
+        return all(tx + tw <= a or b <= tx or ty + th <= c or d <= ty for a, c, b, d in boxes)
+
+    sides = (x + r + 3, x - r - 3 - tw)
+    for step in range(0, 2 * (h // max(int(th), 1)) + 2):
+        dy = (step + 1) // 2 * (th + 1) * (1 if step % 2 else -1) if step else 0.0
+        for tx in sides:
+            if fits(tx, y - th / 2 + dy):
+                return tx, y - th / 2 + dy
+    tx = sides[0] if sides[0] + tw < w else sides[1]
+    return tx, y - th / 2
+
+
+_MARKER_R = 6
+
+
+def _marks(locators: Sequence[Locator], scale: int, w: int, h: int, r: int) -> list[tuple[str, float, float, bool, int]]:
+    """``(name, x, y, inside, sign)`` of each drawn locator, in enlarged pixels, off-image ones held at the border."""
+    out = []
+    for name, xy, gain in locators:
+        if xy is None or not all(math.isfinite(v) for v in xy):
+            continue
+        x, y = float(xy[0]) * scale, float(xy[1]) * scale
+        inside = 0 <= x <= w and 0 <= y <= h
+        x, y = min(max(x, r + 1), w - r - 2), min(max(y, r + 1), h - r - 2)
+        out.append((name, x, y, inside, _sign(float(gain))))
+    return out
+
+
+def _label_boxes(draw, marks, boxes: list, w: int, h: int, r: int, font) -> list[tuple[str, tuple[float, float, float, float]]]:
+    """Each mark's label text and its box ``(x0, y0, x1, y1)``, placed in turn by ``_free_spot`` (``boxes`` grows)."""
+    out = []
+    for name, x, y, inside, _ in marks:
+        label = name if inside else f"{name} (off image)"
+        tw, th = draw.textlength(label, font=font) + 4, 16.0
+        tx, ty = _free_spot(boxes, x, y, tw, th, w, h, r)
+        boxes.append((tx, ty, tx + tw, ty + th))
+        out.append((label, boxes[-1]))
+    return out
+
+
+def locator_label_boxes(size: tuple[int, int], locators: Sequence[Locator], scale: int) -> list[tuple[str, tuple[float, float, float, float]]]:
+    """Where :func:`draw_locators` puts each label in an image of ``size`` ``(w, h)``: ``(text, (x0, y0, x1, y1))``."""
+    from PIL import Image, ImageDraw
+
+    w, h = size
+    draw = ImageDraw.Draw(Image.new("RGBA", (w, h)))
+    marks = _marks(locators, scale, w, h, _MARKER_R)
+    boxes = [(x - _MARKER_R - 1, y - _MARKER_R - 1, x + _MARKER_R + 1, y + _MARKER_R + 1) for _, x, y, _, _ in marks]
+    return _label_boxes(draw, marks, boxes, w, h, _MARKER_R, _font(12))
+
+
+def draw_locators(rgba: UInt8[np.ndarray, "h w 4"], locators: Sequence[Locator], scale: int,
+                  labels: bool = True) -> UInt8[np.ndarray, "h w 4"]:
     """Draw each locator (circle with ``+`` or ``−`` by gain sign, and its name) into an enlarged image.
 
     ``(x, y)`` are pixel coordinates of the original image; they are
     multiplied by ``scale``. Locators outside the image are drawn at the
     nearest border with their name and ``(off image)``; those behind the
-    camera (``None``) are not drawn (the page lists them).
+    camera (``None``) are not drawn (the page lists them). No label covers
+    another or a marker: each goes beside its marker where there is room
+    (``_free_spot``); a label moved off its marker's row gets a thin leader
+    line to it. ``labels=False`` draws the markers only.
     """
     from PIL import Image, ImageDraw
 
@@ -268,35 +344,119 @@ def draw_locators(rgba: UInt8[np.ndarray, "h w 4"], locators: Sequence[Locator],
     draw = ImageDraw.Draw(img)
     w, h = img.size
     font = _font(12)
-    r = 6
-    for name, xy, gain in locators:
-        if xy is None or not all(math.isfinite(v) for v in xy):
-            continue
-        x, y = float(xy[0]) * scale, float(xy[1]) * scale
-        inside = 0 <= x <= w and 0 <= y <= h
-        x, y = min(max(x, r + 1), w - r - 2), min(max(y, r + 1), h - r - 2)
-        s = _sign(float(gain))
+    r = _MARKER_R
+    marks = _marks(locators, scale, w, h, r)
+    boxes = [(x - r - 1, y - r - 1, x + r + 1, y + r + 1) for _, x, y, _, _ in marks]
+    for name, x, y, _, s in marks:
         colour = LOCATOR_COLOURS[s]
         draw.ellipse((x - r, y - r, x + r, y + r), outline=(0, 0, 0, 255), width=4)
         draw.ellipse((x - r, y - r, x + r, y + r), outline=colour + (255,), width=2)
         draw.line((x - 3, y, x + 3, y), fill=colour + (255,), width=2)
         if s > 0:
             draw.line((x, y - 3, x, y + 3), fill=colour + (255,), width=2)
-        label = name if inside else f"{name} (off image)"
-        tw = draw.textlength(label, font=font)
-        tx = x + r + 3 if x + r + 3 + tw < w else x - r - 3 - tw
-        draw.text((tx, y - 7), label, fill=colour + (255,), font=font, stroke_width=2, stroke_fill=(0, 0, 0, 255))
+    if not labels:
+        return np.asarray(img)
+    for (name, x, y, inside, s), (label, (tx, ty, tx1, ty1)) in zip(marks, _label_boxes(draw, marks, boxes, w, h, r, font)):
+        colour = LOCATOR_COLOURS[s]
+        th = ty1 - ty
+        if abs(ty + th / 2 - y) > th / 2:
+            ax = tx if tx > x else tx1
+            draw.line((x, y, ax, ty + th / 2), fill=colour + (255,), width=1)
+        draw.text((tx + 2, ty + 1), label, fill=colour + (255,), font=font, stroke_width=2, stroke_fill=(0, 0, 0, 255))
+    return np.asarray(img)
+
+
+MISFIT_FRACTION = 0.002
+"""A misfit is circled where it covers at least this fraction of the key's cared-for mesh pixels (and 3 pixels)."""
+
+MISFIT_MAX = 9
+"""At most this many misfits are circled per key (the largest)."""
+
+MISFIT_COLOUR: tuple[int, int, int, int] = (255, 214, 0, 255)
+"""The circles around misfits in the difference image (yellow, outlined black)."""
+
+
+@dataclass(frozen=True)
+class Misfit:
+    """One region where the fit and the painting disagree: ``index`` (1 the largest), ``centre`` ``(x, y)`` and
+    ``radius`` in pixels of the key's image, ``pixels`` it covers, ``kind`` (a :data:`DIFF_COLOURS` class)."""
+
+    index: int
+    centre: tuple[float, float]
+    radius: float
+    pixels: int
+    kind: str
+
+
+MISFIT_TEXT = {
+    "fit_shadow_painted_lit": "fit shadow, painted lit",
+    "fit_lit_painted_shadow": "fit lit, painted shadow",
+    "lit_vs_highlight": "lit vs highlight",
+}
+
+
+def misfits(fitted: Int[np.ndarray, "H W"], target: Int[np.ndarray, "H W"], care: Bool[np.ndarray, "H W"],
+            mesh_mask: Bool[np.ndarray, "H W"]) -> list[Misfit]:
+    """The regions where fit and painting disagree that are worth a look, largest first.
+
+    Wrong pixels (cared for, on the mesh, fit tone ≠ painted tone) are opened by a 2 × 2 square (what is left is
+    at least 2 pixels thick: the one-pixel seams along a shadow's edge, which the boundary error measures, go),
+    joined 8-connected, and each region of at least ``max(3, MISFIT_FRACTION · cared pixels)`` pixels is one
+    misfit (``MISFIT_MAX`` at most); its ``kind`` is the commonest of its pixels' classes.
+    """
+    from scipy import ndimage
+
+    f, t = np.asarray(fitted), np.asarray(target)
+    cared = np.asarray(care, bool) & np.asarray(mesh_mask, bool) & (t >= 0)
+    wrong = cared & (f != t)
+    thick = ndimage.binary_opening(wrong, structure=np.ones((2, 2), bool))
+    comp, n = ndimage.label(thick, structure=np.ones((3, 3), bool))
+    floor = max(3, int(math.ceil(MISFIT_FRACTION * np.count_nonzero(cared))))
+    found = []
+    for k in range(1, n + 1):
+        m = comp == k
+        area = int(np.count_nonzero(m))
+        if area < floor:
+            continue
+        ii, jj = np.nonzero(m)
+        cx, cy = float(jj.mean()) + 0.5, float(ii.mean()) + 0.5
+        radius = float(np.sqrt(np.max((jj + 0.5 - cx) ** 2 + (ii + 0.5 - cy) ** 2))) + 1.5
+        shadow_lit = int(np.count_nonzero(m & (f == 0) & (t != 0)))
+        lit_shadow = int(np.count_nonzero(m & (f != 0) & (t == 0)))
+        other = area - shadow_lit - lit_shadow
+        kind = max((shadow_lit, "fit_shadow_painted_lit"), (lit_shadow, "fit_lit_painted_shadow"), (other, "lit_vs_highlight"))[1]
+        found.append(((cx, cy), radius, area, kind))
+    found.sort(key=lambda c: -c[2])
+    return [Misfit(i + 1, c, r, a, kd) for i, (c, r, a, kd) in enumerate(found[:MISFIT_MAX])]
+
+
+def circle_misfits(rgba: UInt8[np.ndarray, "h w 4"], found: Sequence[Misfit], scale: int) -> UInt8[np.ndarray, "h w 4"]:
+    """Circle each misfit (yellow ring outlined black, at least 10 pixels across) and number it, in an enlarged image."""
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(np.ascontiguousarray(rgba, dtype=np.uint8), "RGBA")
+    draw = ImageDraw.Draw(img)
+    font = _font(12)
+    for m in found:
+        x, y = m.centre[0] * scale, m.centre[1] * scale
+        r = max(m.radius * scale, 10.0)
+        draw.ellipse((x - r, y - r, x + r, y + r), outline=(0, 0, 0, 255), width=5)
+        draw.ellipse((x - r, y - r, x + r, y + r), outline=MISFIT_COLOUR, width=3)
+        tx = x + r * 0.72 + 2
+        ty = max(0.0, y - r * 0.72 - 14)
+        draw.text((tx, ty), str(m.index), fill=MISFIT_COLOUR, font=font, stroke_width=2, stroke_fill=(0, 0, 0, 255))
     return np.asarray(img)
 
 
 def key_images(key: KeyReport) -> dict[str, UInt8[np.ndarray, "h w 4"]]:
-    """The four enlarged RGBA images of a key: ``target``, ``fit`` (with locators), ``plain``, ``diff``."""
+    """The four enlarged RGBA images of a key: ``target``, ``fit`` (with locators), ``plain``, ``diff`` (misfits circled)."""
     s = display_scale(*np.shape(key.target))
     return {
         "target": tone_image_rgba(key.target, key.mesh_mask, key.care, s),
         "fit": draw_locators(tone_image_rgba(key.fitted, scale=s), key.locators, s),
         "plain": tone_image_rgba(key.plain, scale=s),
-        "diff": diff_rgba(key.fitted, key.target, key.care, key.mesh_mask, s),
+        "diff": circle_misfits(diff_rgba(key.fitted, key.target, key.care, key.mesh_mask, s),
+                               misfits(key.fitted, key.target, key.care, key.mesh_mask), s),
     }
 
 
@@ -480,6 +640,43 @@ def _status_class(status: str) -> str:
     return "status-converged" if status.lower() in ("converged", "ok", "success", "successful") else "status-other"
 
 
+STATUS_TEXT: dict[str, tuple[str, str]] = {
+    "converged": (
+        "every stage of the solve stopped because its steps no longer changed the rig (Levenberg-Marquardt's tolerance)",
+        "nothing to worry about; judge the key by its IoU and the difference image",
+    ),
+    "max steps": (
+        "at least one stage of the solve used its whole step budget while still moving the rig a little; the rig "
+        "is the best full-size answer the fit found",
+        "worry only if this key's IoU is below the min IoU or the difference image has circled misfits: then fit "
+        "again with --init DIR/rig.json, which carries on from this rig, or paint the key more plainly",
+    ),
+}
+"""Per solve status: ``(what it means, whether to worry)``, shown beside it in the report."""
+
+
+def status_meaning(status: str) -> str:
+    """One sentence on a solve status: what it means and whether to worry (``STATUS_TEXT``; unknown ones say so)."""
+    what, worry = STATUS_TEXT.get(status.lower(), (f"the solver reported {status!r}", "see its iterations and IoU"))
+    return f"{what}: {worry}."
+
+
+def _status_cell(status: str) -> str:
+    e = html.escape
+    title = f' title="{e(status_meaning(status))}"' if status else ""
+    return f'<td class="{_status_class(status)}"{title}>{e(status or "–")}</td>'
+
+
+def _status_notes(statuses: Sequence[str]) -> str:
+    """A list of the statuses seen, each with its meaning (under the keyframes table)."""
+    e = html.escape
+    seen = list(dict.fromkeys(s for s in statuses if s))
+    if not seen:
+        return ""
+    items = "".join(f'<li><span class="{_status_class(s)}">{e(s)}</span>: {e(status_meaning(s))}</li>' for s in seen)
+    return f'<ul class="statuses">{items}</ul>'
+
+
 def _light_text(light: Any) -> str:
     return "[" + ", ".join(f"{float(c):.3f}" for c in np.asarray(light, dtype=np.float64).reshape(-1)) + "]"
 
@@ -533,11 +730,11 @@ def _metrics_table(keys: Sequence[KeyReport], stems: Sequence[str]) -> str:
         rows.append(
             f'<tr><td><a href="#key-{e(stem)}">{e(k.name)}</a></td><td>{e(_light_text(k.light))}</td>{cells}'
             f'<td class="num">{e(_fmt(k.iterations))}</td><td class="num">{e(_fmt(k.time, ".1f"))}</td>'
-            f'<td class="{_status_class(k.status)}">{e(k.status or "–")}</td></tr>'
+            f'{_status_cell(k.status)}</tr>'
         )
     return (
         f"<table><thead><tr><th>keyframe</th><th>light</th>{head}<th>iterations</th><th>time (s)</th><th>status</th></tr></thead>"
-        f"<tbody>{''.join(rows)}</tbody></table>"
+        f"<tbody>{''.join(rows)}</tbody></table>{_status_notes([k.status for k in keys])}"
     )
 
 
@@ -545,6 +742,17 @@ def _summary_table(summary: Mapping[str, Any]) -> str:
     e = html.escape
     rows = "".join(f"<tr><th>{e(str(k))}</th><td>{e(_fmt(v))}</td></tr>" for k, v in summary.items())
     return f'<table class="summary"><tbody>{rows}</tbody></table>'
+
+
+def _misfits_html(key: KeyReport) -> str:
+    """What the difference image circles (``misfits``), or that nothing needs circling."""
+    e = html.escape
+    found = misfits(key.fitted, key.target, key.care, key.mesh_mask)
+    if not found:
+        return ("<p>No misfit circled: where fit and painting differ it is by seams one pixel wide along the edges "
+                "(the boundary error) or specks.</p>")
+    items = ", ".join(f"{m.index}: {m.pixels} px, {MISFIT_TEXT[m.kind]}" for m in found)
+    return f'<p class="misfits">Misfits circled in the difference image ({e(items)}).</p>'
 
 
 def _key_section(key: KeyReport, stem: str, pngs: Mapping[str, bytes], sizes: Mapping[str, tuple[int, int]]) -> str:
@@ -558,10 +766,13 @@ def _key_section(key: KeyReport, stem: str, pngs: Mapping[str, bytes], sizes: Ma
         )
     behind = [n for n, xy, _ in key.locators if xy is None]
     behind_html = f"<p>Behind the camera (not drawn): {e(', '.join(behind))}</p>" if behind else ""
+    behind_html += _misfits_html(key)
     rows = "".join(f'<tr><th>{e(METRIC_FORMATS.get(m, (m, ""))[0])}</th><td class="num">{e(format_metric(m, v))}</td></tr>' for m, v in key.metrics.items())
     rows += f'<tr><th>iterations</th><td class="num">{e(_fmt(key.iterations))}</td></tr>'
     rows += f'<tr><th>time (s)</th><td class="num">{e(_fmt(key.time, ".1f"))}</td></tr>'
-    rows += f'<tr><th>status</th><td class="{_status_class(key.status)}">{e(key.status or "–")}</td></tr>'
+    rows += f'<tr><th>status</th>{_status_cell(key.status)}</tr>'
+    if key.status:
+        rows += f'<tr><th>what it means</th><td>{e(status_meaning(key.status))}</td></tr>'
     edits = ""
     if key.locators:
         items = "".join(
@@ -670,8 +881,9 @@ def render_report_html(
     pair_sizes: Sequence[Mapping[str, tuple[int, int]]] = (),
     loo: Sequence[Mapping[str, Any]] | None = None,
     between_note: str | None = None,
+    edits_html: str = "",
 ) -> str:
-    """The report page as text, every image a data URI (see :func:`write_report`)."""
+    """The report page as text, every image a data URI (see :func:`write_report`); ``edits_html``: the edit cards."""
     e = html.escape
     stems = _file_stems([k.name for k in keys])
     sections = "".join(_key_section(k, s, p, z) for k, s, p, z in zip(keys, stems, pngs, sizes))
@@ -691,10 +903,10 @@ def render_report_html(
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         f'<meta name="viewport" content="width=device-width, initial-scale=1"><title>{e(title)}</title>'
-        f"<style>{_CSS}</style></head><body>\n"
+        f"<style>{_CSS}{CARD_CSS}</style></head><body>\n"
         f"<h1>{e(title)}</h1>\n<h2>Summary</h2>\n{_summary_table(summary)}\n"
         f"<h2>Keyframes</h2>\n{_metrics_table(keys, stems)}\n{_legend()}\n{sections}\n"
-        f"{between}{loo_html}"
+        f"{edits_html}{between}{loo_html}"
         "</body></html>\n"
     )
 
@@ -707,6 +919,7 @@ def write_report(
     pairs: Sequence[PairReport] = (),
     loo: Sequence[Mapping[str, Any]] | None = None,
     between_note: str | None = None,
+    cards: Sequence[EditCard] | None = None,
 ) -> Path:
     """Write ``DIR/report.html`` (self-contained) and ``DIR/report/<key>_{target,fit,plain,diff}.png``.
 
@@ -722,6 +935,8 @@ def write_report(
     - ``loo``: leave-one-key-out rows (``key``, ``iou``, ``accuracy``, and
       optionally ``fit_iou``, ``edits``, ``seconds``): the "Leave one key out" table.
     - ``between_note``: shown under "Between keys" when there are no pairs (why).
+    - ``cards``: one :class:`fit._cards.EditCard` per edit: the "Edits" section and
+      ``DIR/report/edit_<name>.png`` (``None``: no such section).
 
     **Returns:** the path of ``report.html``.
 
@@ -751,5 +966,20 @@ def write_report(
         pair_pngs.append(pngs)
         pair_sizes.append({kind: (a.shape[1], a.shape[0]) for kind, a in images.items()})
     title = "shadingrig fit report" + (f": {summary['name']}" if summary.get("name") else "")
-    page = render_report_html(keys, summary, all_pngs, all_sizes, title, pairs, pair_pngs, pair_sizes, loo, between_note)
+    edits_html = "" if cards is None else _write_cards(img_dir, cards)
+    page = render_report_html(keys, summary, all_pngs, all_sizes, title, pairs, pair_pngs, pair_sizes, loo, between_note,
+                              edits_html)
     return write_text_atomic(out / "report.html", page)
+
+
+def _write_cards(img_dir: Path, cards: Sequence[EditCard]) -> str:
+    """Write each card's image to ``img_dir/edit_<name>.png`` and return the "Edits" section's HTML."""
+    stems = _file_stems([card_stem(c.name) for c in cards])
+    pngs, sizes = [], []
+    for c, stem in zip(cards, stems):
+        a = card_image(c)
+        data = png_bytes(a)
+        write_bytes_atomic(img_dir / f"{stem}.png", data)
+        pngs.append(data)
+        sizes.append((a.shape[1], a.shape[0]))
+    return cards_html(cards, stems, pngs, sizes)

@@ -37,6 +37,7 @@ from shadingrig.render import gbuffer, load_mesh, render_tones
 from shadingrig.rigs import Edit, Rig, ShadingRigError, check_output_folder, write_text_atomic
 
 from ._between import between_keys, stability_rows
+from ._cards import Shot, card_record, describe_edits, locator_xy
 from ._fit import FitSettings, KeySpec, Painting, Progress, fit_rig
 from ._job import Job, group_keyframes_by_light, load_job
 from ._loo import MIN_KEYS, leave_one_key_out
@@ -188,6 +189,28 @@ def check_rig_name(name: str, what: str = "--name") -> str:
     return name
 
 
+def name_fitted_edits(rig: Rig, job: Job, mesh, keys, per_frame: Mapping[str, tuple[np.ndarray, np.ndarray]],
+                      traced: dict, backend: str, init: Rig | None, warn: Callable[[str], None]) -> tuple[Rig, list]:
+    """The fitted rig with its edits named (``fit._names``: tone and place, the job's ``fit.names`` map; an ``init``
+    rig's edits keep theirs) and one report card per edit (``fit._cards``). Fills ``traced`` with each painting's
+    G-buffer; a ``names`` entry that fits no edit is a warning."""
+    plain_rig = rig.replace(edits=(), toon=rig.toon.replace(outline_threshold=None))
+    shots = []
+    for key in keys:
+        for painting in key.paintings:
+            kf = job.keyframe(painting.name)
+            gb = traced.get(painting.name) or gbuffer(mesh, kf.camera, backend, light=kf.light if job.toon.cast_shadows else None)
+            traced[painting.name] = gb
+            labels, care = per_frame[painting.name]
+            plain = render_tones(plain_rig, gb, kf.light, kf.camera)
+            shots.append(Shot(painting.name, gb, np.asarray(kf.light), kf.camera, labels, care, plain))
+    keep = [e.name for e in init.edits] if init is not None else []
+    named, cards, problems = describe_edits(rig, shots, keep, dict(job.fit_options.names))
+    for p in problems:
+        warn(f"{job.path}: {p}")
+    return named, cards
+
+
 def settings_from_job(job: Job) -> FitSettings:
     """The solver settings of a job's ``fit`` block."""
     o = job.fit_options
@@ -287,11 +310,12 @@ def run_job(
     rig = outcome.rig
     if init_rig is not None:
         rig = rig.replace(edits=in_init_order(rig.edits, init_rig))
+    traced = dict(outcome.gbuffers)  # full size, by painting name (traced at its key's light where shadows are cast)
+    rig, cards = name_fitted_edits(rig, job, mesh, keys, per_frame, traced, settings.backend, init_rig, warn)
 
     # score the hard model as saved, at every keyframe
     plain_rig = rig.replace(edits=())
     key_rows, reports = [], []
-    traced = dict(outcome.gbuffers)  # full size, by painting name (traced at its key's light where shadows are cast)
     rec_by_key = {r.name: r for r in outcome.records}
     for key in keys:
         rec = rec_by_key[key.name]
@@ -303,15 +327,7 @@ def run_job(
             plain = render_tones(plain_rig.replace(toon=rig.toon.replace(outline_threshold=None)), gb, kf.light, kf.camera)
             labels, care = per_frame[painting.name]
             m = key_metrics(fitted, labels, care, gb.mask)
-            locators = []
-            for e in rig.edits:
-                from shadingrig.rigs import edit_at_light
-
-                pos = np.asarray(edit_at_light(e, kf.light, rig)["position"])
-                xy, depth = kf.camera.project(pos[None])
-                ok = bool(np.all(np.isfinite(xy))) and float(depth[0]) > 0
-                gain = float(edit_at_light(e, kf.light, rig)["gain"])
-                locators.append((e.name, (float(xy[0, 0]), float(xy[0, 1])) if ok else None, float(np.sign(gain))))
+            locators = [(e.name, *locator_xy(e, rig, kf.light, kf.camera)) for e in rig.edits]
             status = "converged" if rec.converged else "max steps"
             row = {
                 "name": kf.name,
@@ -374,13 +390,14 @@ def run_job(
     }
     if loo_rows is not None:
         summary_table["leave-one-key-out time (s)"] = round(loo_seconds, 2)
-    report_path = write_report(out, reports, summary_table, pairs=pairs, loo=loo_rows, between_note=between_note)
+    report_path = write_report(out, reports, summary_table, pairs=pairs, loo=loo_rows, between_note=between_note, cards=cards)
     summary = {
         "name": rig_name,
         "ok": all(r["ok"] for r in key_rows),
         "unpainted": unpainted,
         "keys": key_rows,
         "edits": len(rig.edits),
+        "edit_cards": [card_record(c) for c in cards],
         "stability": stability,
         "loo": loo_rows,
         "warnings": warnings,

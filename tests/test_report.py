@@ -394,3 +394,146 @@ def test_between_keys_renders_the_rig_along_the_sweep(tmp_path: Path):
     # a rig driven by frame has nothing between light keys; one key has no pairs
     assert between_keys(rig.replace(drive="frame"), mesh, keys) == []
     assert between_keys(rig, mesh, keys[:1]) == []
+
+
+# ------------------------------------------------------------------ issue 11: edits a TD can read
+from shadingrig.fit._cards import (  # noqa: E402
+    CHANGE_COLOURS,
+    REGION_OUTLINE,
+    EditCard,
+    EditView,
+    card_layout,
+    card_image,
+    painted_regions,
+    served_regions,
+)
+from shadingrig.fit._report import (  # noqa: E402
+    MISFIT_COLOUR,
+    STATUS_TEXT,
+    circle_misfits,
+    enlarge,
+    locator_label_boxes,
+    misfits,
+)
+
+
+def test_misfits_are_found_and_circled_but_edge_seams_are_not():
+    k = _key("k", shift=0.0)
+    assert misfits(k.fitted, k.target, k.care, k.mesh_mask) == []  # fit == painting
+    fitted = k.target.copy()
+    fitted[_disc(24, 28, 3.2) & k.mesh_mask] = 0  # a painted-lit blob the fit calls shadow
+    seam = np.zeros_like(k.mesh_mask)
+    seam[24:36, 12] = True  # a one-pixel seam, the kind a boundary shift leaves
+    fitted[seam & k.care] = 1 - np.clip(fitted[seam & k.care], 0, 1)
+    found = misfits(fitted, k.target, k.care, k.mesh_mask)
+    assert len(found) == 1
+    m = found[0]
+    assert m.kind == "fit_shadow_painted_lit" and abs(m.centre[0] - 24) < 0.6 and abs(m.centre[1] - 28) < 0.6
+    assert m.pixels == int(np.count_nonzero(_disc(24, 28, 3.2) & (k.target == 1)))
+    s = display_scale(H, W)
+    ringed = circle_misfits(diff_rgba(fitted, k.target, k.care, k.mesh_mask, s), found, s)
+    yellow = np.all(ringed == MISFIT_COLOUR, axis=-1)
+    ys, xs = np.nonzero(yellow)
+    d = np.hypot(xs + 0.5 - 24 * s, ys + 0.5 - 28 * s)
+    ring = d[d > 0.5 * m.radius * s]  # the ring, not its number
+    assert len(ring) > 50 and np.all(np.abs(ring - m.radius * s) < 4)  # a circle of the misfit's radius
+    assert not yellow[:, : 12 * s + s].any()  # nothing around the seam
+
+
+def test_locator_labels_never_cover_each_other():
+    locs = [(f"shadow_upper_left_front_{i}", (500.0 + i, 10.0 + 0.2 * i), -1.0) for i in range(6)]
+    locs += [("light_front", (24.0, 20.0), 1.0), ("light_front_2", (24.5, 20.5), 1.0)]
+    s = display_scale(H, W)
+    size = (W * s, H * s)
+    boxes = [b for _, b in locator_label_boxes(size, locs, s)]
+    assert len(boxes) == len(locs)
+    for i, (a0, b0, a1, b1) in enumerate(boxes):
+        assert 0 <= a0 and 0 <= b0 and a1 <= size[0] and b1 <= size[1]
+        for c0, d0, c1, d1 in boxes[i + 1:]:
+            assert a1 <= c0 or c1 <= a0 or b1 <= d0 or d1 <= b0, "two labels overlap"
+    # and what is drawn is there: every label's box holds text pixels of its colour
+    out = draw_locators(tone_image_rgba(np.ones((H, W), np.int8), scale=s), locs, s)
+    for (_, _, g), (x0, y0, x1, y1) in zip(locs, boxes):
+        colour = np.array((255, 190, 0) if g > 0 else (0, 200, 255))
+        patch = out[int(y0):int(y1), int(x0):int(x1), :3].astype(int)
+        assert (np.abs(patch - colour).sum(axis=-1) < 90).sum() > 60  # antialiased text of the label's colour
+
+
+def test_every_status_says_what_it_means_and_whether_to_worry(tmp_path: Path):
+    keys = [_key("a"), KeyReport(**{**_key("b").__dict__, "status": "max steps"})]
+    page = write_report(tmp_path, keys, {}).read_text()
+    parser = _Page()
+    parser.feed(page)
+    text = " ".join(parser.text)
+    for status, (means, worry) in STATUS_TEXT.items():
+        assert f"{means}: {worry}." in text
+    assert "worry only if" in STATUS_TEXT["max steps"][1] and "nothing to worry" in STATUS_TEXT["converged"][1]
+    assert 'title="at least one stage of the solve used its whole step budget' in page
+
+
+def _card() -> EditCard:
+    k = _key("key_left")
+    without = k.plain
+    with_ = k.fitted  # the fit's disc of shadow is this edit's doing
+    regions = painted_regions("key_left", k.target, k.plain, k.care)
+    view = EditView("key_left", without, with_, regions, served_regions(without, with_, regions), (18.0, 18.0))
+    far = EditView("key_top", without, without, regions, (), None)
+    keys = ({"light": (0.0, 0.6, 0.8), "position": (0.1, 0.2, 1.5), "gain": -1.25, "size": 0.12, "rotation": 30.0,
+             "bend": 0.0, "bulge": 0.1, "anisotropy": 0.2, "sharpness": 0.0, "radius": 2.0, "normal_smoothing": 0.5},)
+    return EditCard("shadow_upper_left_front", "shadow", ("upper", "left", "front"), keys, False,
+                    "named by the fit from its tone and place", (view, far))
+
+
+def test_painted_regions_and_what_an_edit_serves():
+    k = _key("k")
+    regions = painted_regions("k", k.target, k.plain, k.care)
+    darker = [r for r in regions if r.sign < 0]
+    assert [r.index for r in regions] == list(range(1, len(regions) + 1))
+    assert len(darker) == 1 and np.array_equal(darker[0].mask, k.care & (k.target < k.plain))
+    served = served_regions(k.plain, k.fitted, regions)
+    assert [(r.index, share) for r, share in served] == [(darker[0].index, 1.0)]
+    assert served_regions(k.plain, k.plain, regions) == ()
+    assert served_regions(k.fitted, k.plain, regions) == ()  # lightening a region painted darker serves nothing
+
+
+def test_card_image_rows_show_the_edit_without_with_and_what_it_changes():
+    card = _card()
+    img = card_image(card)
+    lay = card_layout(card)
+    s = lay["scale"]
+    cw, ch = lay["cell"]
+    assert img.shape[:2] == (lay["size"][1], lay["size"][0]) and len(lay["x"]) == 2 and len(lay["y"]) == 3
+    x0, (y_without, y_with, y_change) = lay["x"][0], lay["y"]
+    v = card.views[0]
+    darker = enlarge(v.with_ < v.without, s)
+    change = img[y_change:y_change + ch, x0:x0 + cw]
+    cyan = np.all(change == CHANGE_COLOURS[-1], axis=-1)
+    magenta = np.all(change == REGION_OUTLINE, axis=-1)
+    assert cyan.any() and np.all(darker[cyan]) and not np.all(change == CHANGE_COLOURS[1], axis=-1).any()
+    region = enlarge(v.served[0][0].mask, s)
+    assert magenta.sum() > 20 and np.all(region[magenta])  # the served region's outline, inside the region
+    without = img[y_without:y_without + ch, x0:x0 + cw]
+    np.testing.assert_array_equal(np.all(without[..., :3] == TONE_COLOURS[0][:3], axis=-1), enlarge(v.without == 0, s))
+    # the second painting: the edit changes nothing there, so its change cell has neither colour
+    change2 = img[y_change:y_change + ch, lay["x"][1]:lay["x"][1] + cw]
+    assert not np.all(change2 == CHANGE_COLOURS[-1], axis=-1).any()
+
+
+def test_report_with_cards_embeds_them_and_says_what_each_edit_does(tmp_path: Path):
+    card = _card()
+    page = write_report(tmp_path, [_key("key_left")], {}, cards=[card]).read_text()
+    parser = _Page()
+    parser.feed(page)
+    parser.close()
+    assert parser.stack == [] and parser.external == []
+    assert len(parser.imgs) == 4 + 1
+    assert (tmp_path / "report" / "edit_shadow_upper_left_front.png").is_file()
+    text = " ".join(parser.text)
+    assert "Adds shadow, on the upper left front of the character" in text
+    r = card.views[0].served[0][0]
+    assert f"key_left: region {r.index} (painted darker, {r.pixels} px): makes 100 % of it" in text
+    assert "key_top: none of its painted regions" in text
+    for value in ("-1.250", "0.120", "30.0", "0.100", "0.200", "(0.100, 0.200, 1.500)"):
+        assert value in text
+    empty = write_report(tmp_path / "none", [_key("k")], {}, cards=[]).read_text()
+    assert "The rig has no edits" in empty

@@ -11,6 +11,7 @@ what is tested is the command around it: these tests take seconds, not minutes.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -324,7 +325,8 @@ def test_init_rig_comes_back_in_its_order_with_its_locked_fields(painted, tmp_pa
     given = stub_fit[-1]["init"]
     assert [e.name for e in given.edits] == ["brow", "cheek", "chin"]
     edits = json.loads((out / "rig.json").read_text())["edits"]
-    assert [e["name"] for e in edits] == ["brow", "cheek", "chin", "edit_09"]  # the init's order, new edits after
+    assert [e["name"] for e in edits][:3] == ["brow", "cheek", "chin"]  # the init's order, new edits after
+    assert re.fullmatch(r"shadow(_(upper|lower|left|right|front|back))+", edits[3]["name"])  # named by fit._names
     assert [e.get("locked") for e in edits] == [False, True, None, None]  # as the init rig said them
     assert Rig.load(out / "rig.json").edit("cheek").keys == Rig.load(init_path).edit("cheek").keys  # locked: as given
 

@@ -1,0 +1,173 @@
+"""Edit names a TD can read (``fit._names``) and the report's edit cards, through ``run_job`` with a stand-in solve.
+
+The naming rule is checked on directions in both up conventions; the job flow uses the 3-key Suzanne job of
+``test_fit_cli`` (64²) with a solve that returns a known rig of two edits called ``edit_00``/``edit_01``, so that
+no test here waits for a real fit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+from _support import load_test_module
+
+import shadingrig.fit._run as run_module
+from shadingrig.fit._job import FitOptions, load_job
+from shadingrig.fit._names import LEAN, auto_name, character_axes, name_edits, place_words
+from shadingrig.render import gbuffer, render_tones
+from shadingrig.rigs import Key, Rig, ShadingRigError
+from shadingrig.rigs import Edit
+
+pytestmark = pytest.mark.xdist_group("edit_names")  # module fixtures: one worker runs this file
+
+fc = load_test_module("test_fit_cli")
+ft = fc.ft
+
+
+# ------------------------------------------------------------------ the rule
+
+
+@pytest.mark.parametrize(
+    "up, direction, words",
+    [
+        ("Y", (0, 1, 1), ("upper", "front")),
+        ("Y", (1, 0, 0), ("left",)),  # +X is a Y-up character's own left (it faces +Z)
+        ("Y", (-1, -1, -1), ("lower", "right", "back")),
+        ("Y", (0.3, 1, 0), ("upper",)),  # 16.7° towards +X: under 22.5°, not said
+        ("Z", (0, -1, 0), ("front",)),  # a Z-up character faces -Y (Blender)
+        ("Z", (1, 0, 1), ("upper", "left")),
+        ("Z", (0, 1, -1), ("lower", "back")),
+    ],
+)
+def test_place_words_read_the_direction_in_the_characters_frame(up, direction, words):
+    assert place_words(np.asarray(direction, float), up) == words
+
+
+def test_the_lean_threshold_is_22_5_degrees_and_left_is_up_cross_front():
+    for up in ("Y", "Z"):
+        u, left, f = character_axes(up)
+        assert np.allclose(left, [1, 0, 0]) and np.allclose(np.cross(u, f), left)
+        just_over = math.cos(math.radians(22.4)) * f + math.sin(math.radians(22.4)) * u
+        just_under = math.cos(math.radians(22.6)) * f + math.sin(math.radians(22.6)) * u
+        assert place_words(just_over, up) == ("front",)
+        assert place_words(just_under, up) == ("upper", "front")
+    assert LEAN == pytest.approx(math.sin(math.radians(22.5)))
+
+
+def _edit(name: str, position, gain: float = -1.0) -> Edit:
+    return Edit(name=name, keys=(Key(light=(0.0, 0.0, 1.0), position=tuple(map(float, position)), gain=gain),))
+
+
+def test_names_are_unique_kept_names_go_first_and_the_names_map_renames():
+    rig = Rig(edits=(_edit("edit_00", (1, 1, 2)), _edit("brow", (0, 0, 3)), _edit("edit_01", (1.1, 1, 2)),
+                     _edit("edit_02", (0, 0, 2), gain=0.8)), pivot=(0.0, 0.0, 0.0))
+    assert auto_name(rig.edits[0], rig) == "shadow_upper_left_front"
+    named, mapping, warnings = name_edits(rig, keep=["brow"])
+    assert [e.name for e in named.edits] == ["shadow_upper_left_front", "brow", "shadow_upper_left_front_2", "light_front"]
+    assert mapping["edit_01"] == "shadow_upper_left_front_2" and warnings == []
+    # an auto name that a kept edit already has is numbered
+    clash = rig.replace(edits=(_edit("light_front", (0, 0, -3)),) + rig.edits[3:])
+    assert [e.name for e in name_edits(clash, keep=["light_front"])[0].edits] == ["light_front", "light_front_2"]
+    # highlight: an edit that adds light and makes the highlight band
+    assert name_edits(rig, keep=["brow"], highlights=["edit_02"])[0].edits[3].name == "highlight_front"
+    # the names map: by the name the fit gives; an unknown entry and a taken name are warnings
+    named, _, warnings = name_edits(rig, keep=["brow"], names={"shadow_upper_left_front_2": "cheek",
+                                                                 "nope": "x", "light_front": "brow"})
+    assert [e.name for e in named.edits] == ["shadow_upper_left_front", "brow", "cheek", "light_front"]
+    assert len(warnings) == 2 and "'nope'" in warnings[0] and "another edit has that name" in warnings[1]
+    # a rerun from the renamed rig: the entry is already satisfied, no warning
+    again, _, warnings = name_edits(named, keep=[e.name for e in named.edits], names={"shadow_upper_left_front_2": "cheek"})
+    assert again.edits == named.edits and warnings == []
+
+
+def test_the_job_names_map_is_checked_when_the_job_is_read(tmp_path):
+    o = FitOptions.from_dict({"names": {"shadow_front": "brow_shadow"}})
+    assert o.names == (("shadow_front", "brow_shadow"),) and FitOptions.from_dict(o.to_dict()) == o
+    for bad, words in (({"a": "x", "b": "x"}, "two edits cannot both be called 'x'"),
+                       ({"a": "two\nlines"}, "one line of 1 to 256"), (["a"], "object")):
+        with pytest.raises(ShadingRigError, match=re.escape(words)):
+            FitOptions.from_dict({"names": bad})
+    job = ft.write_job(tmp_path, [{"name": "k", "light": [0, 0, 1], "target": "k.png"}], ft.framing(ft.load_mesh(ft.MESH_PATH)),
+                       fit={"names": {"a": 3}})
+    with pytest.raises(ShadingRigError, match="names"):
+        load_job(job)
+
+
+# ------------------------------------------------------------------ through run_job
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    """The 3-key job, "fitted" to a known rig of a shadow edit on the face and a light edit on the shadowed side."""
+    root = tmp_path_factory.mktemp("names")
+    job = fc._three_job(root)
+    mesh, cam = job["mesh"], job["camera"]
+    gb = gbuffer(mesh, cam)
+    L = fc.KEY_LIGHTS["key_a"]
+    dark = render_tones(ft.plain_rig(mesh), gb, L, cam) == 0
+    light = ft.edit_over("edit_01", mesh, gb, dark, L, 1.5)
+    light = light.replace(keys=tuple(light.keys[0].replace(light=tuple(map(float, l))) for l in fc.KEY_LIGHTS.values()))
+    truth = job["truth"].replace(edits=(job["truth"].edits[0].replace(name="edit_00"), light))
+    runs = {}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(run_module, "fit_rig", fc._truth_fit(truth, []))
+        runs["auto"] = run_module.run_job(job["job"], root / "auto", loo=False)
+        data = json.loads(job["job"].read_text())
+        data["fit"] = {"loo": False, "names": {"shadow_front": "face_shadow", "not_an_edit": "x"}}
+        renamed = root / "renamed.json"
+        renamed.write_text(json.dumps(data))
+        runs["renamed"] = run_module.run_job(renamed, root / "renamed")
+        # --init from the renamed rig: the stand-in returns the init rig's edits as they are (names from the file)
+        init = Rig.load(root / "renamed" / "rig.json")
+        mp.setattr(run_module, "fit_rig", fc._truth_fit(init, []))
+        runs["init"] = run_module.run_job(job["job"], root / "init", loo=False, init=init)
+    return {**job, "truth": truth, "runs": runs, "root": root}
+
+
+def test_fitted_edits_get_tone_and_place_names(fitted):
+    s = fitted["runs"]["auto"]
+    rig = Rig.load(s["rig"])
+    names = [e.name for e in rig.edits]
+    assert names == [c["name"] for c in s["edit_cards"]]
+    assert names[0].startswith("shadow_") and names[1].startswith("light_")
+    for e, c in zip(rig.edits, s["edit_cards"]):  # the name is the rule's, read back from the saved rig
+        assert e.name == auto_name(e, rig)
+        assert e.name == "_".join([c["tone"]] + c["place"].split())
+    # the face shadow serves the painted-darker region of every key; the light edit nothing that was painted
+    shadow = s["edit_cards"][0]["serves"]
+    assert sorted(r["painting"] for r in shadow) == ["key_a", "key_b", "key_c"]
+    assert all(r["painted"] == "darker" and r["share"] >= 0.1 for r in shadow)
+    assert s["edit_cards"][1]["serves"] == []
+    assert re.search(r"^shadow_front$", names[0]), names  # the face seen from the front: no other word
+
+
+def test_the_report_has_one_card_per_edit(fitted):
+    s = fitted["runs"]["auto"]
+    out = fitted["root"] / "auto"
+    page = (out / "report.html").read_text()
+    for c in s["edit_cards"]:
+        assert (out / "report" / f"edit_{c['name']}.png").is_file()
+        assert f'id="edit_{c["name"]}"' in page and f'<a href="#edit_{c["name"]}">' in page
+    assert page.count('<section class="edit"') == 2
+    assert "Adds shadow, on the front of the character" in page and "Adds light" in page
+    assert "key_a: region 1 (painted darker" in page
+    rig = Rig.load(s["rig"])
+    for k in rig.edits[0].keys:  # its values at each key
+        assert f"{k.gain:+.3f}" in page and f"{k.rotation:.1f}" in page
+
+
+def test_the_job_names_map_renames_and_an_init_rig_keeps_its_names(fitted):
+    s = fitted["runs"]["renamed"]
+    names = [e.name for e in Rig.load(s["rig"]).edits]
+    auto = [c["name"] for c in fitted["runs"]["auto"]["edit_cards"]]
+    assert names == ["face_shadow", auto[1]]
+    assert any("'not_an_edit'" in w for w in s["warnings"])
+    page = (fitted["root"] / "renamed" / "report.html").read_text()
+    assert "renamed by the job&#x27;s names; the fit called it shadow_front" in page
+    s = fitted["runs"]["init"]
+    assert [e.name for e in Rig.load(s["rig"]).edits] == names
+    assert "its name from the --init rig" in (fitted["root"] / "init" / "report.html").read_text()
