@@ -169,6 +169,17 @@ def _light(value, up, where):
     return _unit(value, where)
 
 
+def _read_json(path, what):
+    """The JSON of the ``what`` file at ``path``; a missing file or bad JSON is one line naming it."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except FileNotFoundError:
+        raise ShadingRigError(f"{path}: no such {what} file") from None
+    except json.JSONDecodeError as e:
+        raise ShadingRigError(f"{path}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+
+
 def read_rig(path, bounds=None):
     """Read a rig file into a plain dict with every default resolved.
 
@@ -176,13 +187,7 @@ def read_rig(path, bounds=None):
     for the defaults that need it (rig pivot: the box centre; key radius: its
     diagonal). Returns ``(rig, raw)``: the resolved rig and the file's JSON.
     """
-    try:
-        with open(path, encoding="utf-8") as fh:
-            raw = json.load(fh)
-    except FileNotFoundError:
-        raise ShadingRigError(f"{path}: no such rig file") from None
-    except json.JSONDecodeError as e:
-        raise ShadingRigError(f"{path}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    raw = _read_json(path, "rig")
     if not isinstance(raw, dict) or raw.get("format") != "shadingrig.rig":
         raise ShadingRigError(f'{path}: "format" must be "shadingrig.rig": is this a shadingrig rig file?')
     version = raw.get("version")
@@ -1037,13 +1042,7 @@ def _stored_path(path, blend_path=None):
 
 
 def _read_camera(path):
-    try:
-        with open(path, encoding="utf-8") as fh:
-            cam = json.load(fh)
-    except FileNotFoundError:
-        raise ShadingRigError(f"{path}: no such camera file") from None
-    except json.JSONDecodeError as e:
-        raise ShadingRigError(f"{path}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    cam = _read_json(path, "camera")
     if not isinstance(cam, dict):
         raise ShadingRigError(f"{path}: a camera file holds a JSON object")
     cam = cam.get("camera", cam) if "position" not in cam else cam  # a job file's camera, or a camera file
@@ -1068,13 +1067,7 @@ def import_rig(rig_path, mesh_path=None, scene=None, setup_view=True, camera=Non
     """
     scene = scene or bpy.context.scene
     rig_path = os.path.abspath(rig_path)
-    try:
-        with open(rig_path, encoding="utf-8") as fh:
-            head = json.load(fh)
-    except FileNotFoundError:
-        raise ShadingRigError(f"{rig_path}: no such rig file") from None
-    except json.JSONDecodeError as e:
-        raise ShadingRigError(f"{rig_path}: not valid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+    head = _read_json(rig_path, "rig")
     head = head if isinstance(head, dict) else {}
     raw_mesh = (head.get("mesh") or {}).get("path")
     if mesh_path is None:
