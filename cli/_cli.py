@@ -181,6 +181,7 @@ def fit_cmd(
     job: Path = typer.Argument(..., help="The job file (JSON)."),
     out: Path = typer.Option(..., "-o", "--out", help="Folder for rig.json, report.html and images (an earlier fit there is moved to DIR/history/NNN/)."),
     init: Optional[Path] = typer.Option(None, "--init", help="Start from this rig; its edits marked locked keep their values, and the output keeps its edit order."),
+    lock: Optional[list[str]] = typer.Option(None, "--lock", metavar="NAME", help="Lock this edit of the --init rig by name: it keeps its values (and is saved locked). Repeat for more; adds to the job's fit.lock."),
     name: Optional[str] = typer.Option(None, "--name", help="The rig's name; export names its files and prims after it.", show_default="the job's name; for a job.json without one, the mesh's stem"),
     min_iou: Optional[float] = typer.Option(None, "--min-iou", help="Exit 1 when a key's shadow IoU is below this.", show_default="the job's fit.min_iou, 0.9"),
     allow_unpainted: bool = typer.Option(False, "--allow-unpainted", help="Fit even when no target differs from the plain toon (untouched templates): still a warning, and the exit code is the fit's."),
@@ -198,7 +199,7 @@ def fit_cmd(
     try:
         with make_progress(quiet or as_json) as progress:
             summary = run_job(job, out, init=init, min_iou=min_iou, progress=progress, loo=False if no_loo else None,
-                              name=name, allow_unpainted=allow_unpainted)
+                              name=name, allow_unpainted=allow_unpainted, lock=tuple(lock or ()))
     except ShadingRigError as e:
         raise _fail(str(e))
     if as_json:

@@ -93,6 +93,8 @@ class FitOptions:
       ``"names": {"shadow_upper_left_front": "brow_shadow"}``), applied after
       the fit (``fit._names``); each new name one line of 1 to 256 printable
       characters, no two alike.
+    - ``lock``: names of the ``--init`` rig's edits that keep their values
+      (``shadingrig fit --lock NAME`` adds to them).
 
     A key of the block not named here is refused ("did you mean ...").
 
@@ -109,10 +111,13 @@ class FitOptions:
     min_region_fraction: float | None = None
     prune_fraction: float | None = None
     names: tuple[tuple[str, str], ...] = ()
+    lock: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         problems = _fit_problems(self.max_edits, self.free, self.min_iou, self.backend, self.seed, "fit")
         problems += _names_problems(self.names)
+        if not isinstance(self.lock, tuple) or not all(isinstance(n, str) and n for n in self.lock):
+            problems.append(f"fit.lock must be a list of edit names, got {list(self.lock) if isinstance(self.lock, tuple) else self.lock!r}")
         if not isinstance(self.loo, bool):
             problems.append(f"fit.loo must be true or false, got {self.loo!r}")
         r = self.reseed_rounds
@@ -150,6 +155,8 @@ class FitOptions:
             if not isinstance(n, Mapping):
                 raise ShadingRigError(f"fit.names must be an object of edit name → new name, got {n!r}")
             d["names"] = tuple((str(k), v) for k, v in n.items())
+        if isinstance(d.get("lock"), list):
+            d["lock"] = tuple(d["lock"])
         return cls(**d)
 
     def to_dict(self) -> dict[str, Any]:
@@ -167,6 +174,8 @@ class FitOptions:
                 d[name] = getattr(self, name)
         if self.names:
             d["names"] = dict(self.names)
+        if self.lock:
+            d["lock"] = list(self.lock)
         return d
 
 

@@ -160,3 +160,24 @@ def name_edits(
     edits = tuple(e.replace(name=final[i]) for i, e in enumerate(rig.edits))
     mapping = {e.name: final[i] for i, e in enumerate(rig.edits)}
     return rig.replace(edits=edits), mapping, warnings
+
+
+def lock_by_name(init: Rig | None, lock: Sequence[str], where: str = "--lock") -> Rig | None:
+    """``init`` with the edits named in ``lock`` marked ``locked`` (their values kept by the fit, and saved locked).
+
+    A name that no edit of ``init`` has, or a ``lock`` without an ``init`` rig, is a ``ShadingRigError`` that says
+    which names there are. ``where`` names the option in the message (``--lock`` or the job's ``fit.lock``).
+    """
+    from shadingrig.rigs import ShadingRigError
+
+    if not lock:
+        return init
+    if init is None:
+        raise ShadingRigError(f"{where} {lock[0]}: locking an edit by name needs the rig it is in: give --init RIG")
+    have = [e.name for e in init.edits]
+    missing = [n for n in lock if n not in have]
+    if missing:
+        raise ShadingRigError(f"{where} {missing[0]}: the --init rig has no edit called that; its edits: "
+                              f"{', '.join(have) or 'none'}")
+    wanted = set(lock)
+    return init.replace(edits=tuple(e.replace(locked=True) if e.name in wanted else e for e in init.edits))

@@ -26,7 +26,7 @@ import json
 import os
 import re
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +41,7 @@ from ._cards import Shot, card_record, describe_edits, locator_xy
 from ._fit import FitSettings, KeySpec, Painting, Progress, fit_rig
 from ._job import Job, group_keyframes_by_light, load_job
 from ._loo import MIN_KEYS, leave_one_key_out
+from ._names import lock_by_name
 from ._metrics import key_metrics
 from ._paintover import plain_tones
 from ._params import check_free
@@ -244,6 +245,7 @@ def run_job(
     loo: bool | None = None,
     name: str | None = None,
     allow_unpainted: bool = True,
+    lock: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Fit one job and write ``DIR/rig.json``, ``DIR/report.html`` (and its PNGs), ``DIR/summary.json``.
 
@@ -253,6 +255,8 @@ def run_job(
     - ``out_dir``: the output folder (created).
     - ``overrides``: deep-merged over the job file (batch jobs).
     - ``init``: a rig to start from; its ``locked`` edits keep their values.
+    - ``lock``: names of ``init``'s edits to lock as well (``--lock NAME``; the job's
+      ``fit.lock`` too); a name it has not is a ``ShadingRigError`` before any solve.
     - ``min_iou``: a key whose shadow IoU is below it fails the job (default:
       the job's ``fit.min_iou``).
     - ``progress``: called with the fit's events (and ``"loo"``/``"loo_result"``, ``fit._loo``).
@@ -291,6 +295,8 @@ def run_job(
 
     keys, per_frame = prepare_keys(job, mesh, warn, notes.append)
     init_rig = Rig.load(init) if isinstance(init, (str, os.PathLike)) else init
+    init_rig = lock_by_name(init_rig, job.fit_options.lock, f"{job.path}: fit.lock")
+    init_rig = lock_by_name(init_rig, tuple(lock))
     settings = settings_from_job(job)
     threshold = job.fit_options.min_iou if min_iou is None else float(min_iou)
     if not 0.0 <= threshold <= 1.0:

@@ -171,3 +171,53 @@ def test_the_job_names_map_renames_and_an_init_rig_keeps_its_names(fitted):
     s = fitted["runs"]["init"]
     assert [e.name for e in Rig.load(s["rig"]).edits] == names
     assert "its name from the --init rig" in (fitted["root"] / "init" / "report.html").read_text()
+
+
+# ------------------------------------------------------------------ --lock NAME
+
+
+def _refuse(*args, **kwargs):
+    pytest.fail("fit_rig was called: the input should have been refused before any solve")
+
+
+def test_lock_by_name_locks_the_init_rigs_edit(fitted, tmp_path, monkeypatch):
+    init_path = fitted["root"] / "renamed" / "rig.json"
+    init = Rig.load(init_path)
+    assert [e.locked for e in init.edits] == [False, False]
+    calls = []
+
+    def stand_in(mesh, keys, toon, *, init=None, name=None, **kw):  # what the solve does with locked edits: keeps them
+        calls.append(init)
+        return fc._truth_fit(init, [])(mesh, keys, toon, name=name, **kw)
+
+    monkeypatch.setattr(run_module, "fit_rig", stand_in)
+    out = tmp_path / "out"
+    r = fc.run("fit", fitted["job"], "-o", out, "--init", init_path, "--lock", "face_shadow", "--quiet", "--min-iou", "0",
+               "--no-loo")
+    assert r.exit_code == 0, (r.output, r.exception)
+    assert [(e.name, e.locked) for e in calls[-1].edits] == [("face_shadow", True), (init.edits[1].name, False)]
+    saved = json.loads((out / "rig.json").read_text())["edits"]
+    assert [(e["name"], e.get("locked")) for e in saved] == [("face_shadow", True), (init.edits[1].name, None)]
+    # the job's fit.lock does the same
+    data = json.loads(fitted["job"].read_text())
+    data["fit"] = {"loo": False, "lock": [init.edits[1].name]}
+    job = fitted["job"].with_name("job_lock.json")
+    job.write_text(json.dumps(data))
+    r = fc.run("fit", job, "-o", tmp_path / "out2", "--init", init_path, "--lock", "face_shadow", "--quiet", "--min-iou", "0")
+    assert r.exit_code == 0, (r.output, r.exception)
+    assert [e.locked for e in calls[-1].edits] == [True, True]
+
+
+def test_lock_of_a_name_the_init_rig_has_not_is_one_line_before_any_solve(fitted, tmp_path, monkeypatch):
+    monkeypatch.setattr(run_module, "fit_rig", _refuse)
+    init_path = fitted["root"] / "renamed" / "rig.json"
+    r = fc.run("fit", fitted["job"], "-o", tmp_path / "a", "--init", init_path, "--lock", "nope")
+    fc.assert_user_error(r, "--lock nope", "has no edit called that", "face_shadow")
+    r = fc.run("fit", fitted["job"], "-o", tmp_path / "b", "--lock", "face_shadow")
+    fc.assert_user_error(r, "--lock face_shadow", "give --init RIG")
+    data = json.loads(fitted["job"].read_text())
+    data["fit"] = {"lock": "face_shadow"}
+    job = fitted["job"].with_name("job_bad_lock.json")
+    job.write_text(json.dumps(data))
+    fc.assert_user_error(fc.run("fit", job, "-o", tmp_path / "c", "--init", init_path), "lock")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
