@@ -920,6 +920,7 @@ def write_report(
     loo: Sequence[Mapping[str, Any]] | None = None,
     between_note: str | None = None,
     cards: Sequence[EditCard] | None = None,
+    viewer: str | None = None,
 ) -> Path:
     """Write ``DIR/report.html`` (self-contained) and ``DIR/report/<key>_{target,fit,plain,diff}.png``.
 
@@ -935,6 +936,8 @@ def write_report(
     - ``loo``: leave-one-key-out rows (``key``, ``iou``, ``accuracy``, and
       optionally ``fit_iou``, ``edits``, ``seconds``): the "Leave one key out" table.
     - ``between_note``: shown under "Between keys" when there are no pairs (why).
+    - ``viewer``: a ``shadingrig view`` page (``fit._report_viewer.report_viewer``): the live rig, in a frame
+      beside the keyframes, with a button on each key's section that takes it to that key.
     - ``cards``: one :class:`fit._cards.EditCard` per edit: the "Edits" section and
       ``DIR/report/edit_<name>.png`` (``None``: no such section).
 
@@ -969,6 +972,10 @@ def write_report(
     edits_html = "" if cards is None else _write_cards(img_dir, cards)
     page = render_report_html(keys, summary, all_pngs, all_sizes, title, pairs, pair_pngs, pair_sizes, loo, between_note,
                               edits_html)
+    if viewer is not None:
+        from ._report_viewer import live_section
+
+        page = page.replace("</body></html>", live_section(viewer, [k.name for k in keys]) + "</body></html>", 1)
     return write_text_atomic(out / "report.html", page)
 
 

@@ -46,6 +46,7 @@ from ._metrics import key_metrics
 from ._paintover import plain_tones
 from ._params import check_free
 from ._report import KeyReport, write_report
+from ._report_viewer import report_viewer
 from ._targets import check_target, read_target
 
 
@@ -396,7 +397,8 @@ def run_job(
     }
     if loo_rows is not None:
         summary_table["leave-one-key-out time (s)"] = round(loo_seconds, 2)
-    report_path = write_report(out, reports, summary_table, pairs=pairs, loo=loo_rows, between_note=between_note, cards=cards)
+    report_path = write_report(out, reports, summary_table, pairs=pairs, loo=loo_rows, between_note=between_note, cards=cards,
+                               viewer=report_viewer(rig, mesh, job))
     summary = {
         "name": rig_name,
         "ok": all(r["ok"] for r in key_rows),

@@ -346,3 +346,59 @@ def test_no_webgl2_message(browser, tmp_path):
     assert msg.is_visible() and "WebGL2" in msg.inner_text()
     assert not pg.locator("#sr-canvas").is_visible()
     pg.close()
+
+
+# ---------------------------------------------------------------- the fit report embeds the viewer
+@pytest.mark.slow  # a fit (two keys, 96², two edits): about 1 minute on an idle 2-core machine, 4 under load
+def test_report_embeds_the_live_rig(tmp_path, page):
+    """A fit's report.html holds the viewer (one file still): its frame plays the fitted rig, and a key
+    section's button takes it to that key's camera and light, where its painting shows."""
+    import re
+
+    from PIL import Image
+
+    from shadingrig._commands import _paint_demo, _png_bytes
+    from shadingrig.fit import load_job, run_job, write_paintover
+    from shadingrig.fit._job import job_from_dict
+    from shadingrig.rigs import write_bytes_atomic
+
+    cam = dict(CAMERA, width=96, height=96)
+    data = {"mesh": Rig.load(RIG).mesh_path, "name": "live", "camera": cam, "toon": {"shadow_threshold": 0.0},
+            "keyframes": [{"name": "key_left", "light": [-0.7, 0.4, -0.3]}, {"name": "key_front", "light": [0.5, 0.6, -0.6]}],
+            "fit": {"max_edits": 2, "loo": False}}
+    written = write_paintover(job_from_dict(data, tmp_path, name="live", require_targets=False), tmp_path / "paint")
+    camera = Camera.from_dict(cam)
+    for p in written:
+        if p.suffix == ".png":
+            template = np.asarray(Image.open(p).convert("RGBA"))
+            write_bytes_atomic(p, _png_bytes(_paint_demo(template, camera, p.stem)))
+    job_path = tmp_path / "paint" / "job.json"
+    run_job(load_job(job_path), tmp_path / "fit")
+    report = tmp_path / "fit" / "report.html"
+    text = report.read_text(encoding="utf-8")
+    assert 'id="sr-live-frame"' in text and "srcdoc=" in text
+    assert not re.search(r"""(src|href)=["']?(https?:|//)""", text)  # still one file, nothing fetched
+    page.set_viewport_size({"width": 1400, "height": 800})
+    page.goto(report.as_uri())
+    frame = page.frame_locator("#sr-live-frame")
+    page.wait_for_function("document.getElementById('sr-live-frame').contentWindow.shadingrig"
+                           " && document.getElementById('sr-live-frame').contentWindow.shadingrig.ready", timeout=60_000)
+    live = "document.getElementById('sr-live-frame').contentWindow.shadingrig"
+    assert page.evaluate(f"{live}.error") is None
+    buttons = page.locator("button.sr-go")
+    assert buttons.count() == 2
+    buttons.nth(1).click()
+    page.wait_for_function(f"{live}.paintingShown === 'key_front'", timeout=10_000)
+    fitted = Rig.load(tmp_path / "fit" / "rig.json")
+    mesh = load_mesh(fitted.mesh_path)
+    assert np.allclose(page.evaluate(f"{live}.state.light"), unit([0.5, 0.6, -0.6]))
+    size = page.evaluate("[document.getElementById('sr-live-frame').contentDocument.getElementById('sr-canvas').width,"
+                         " document.getElementById('sr-live-frame').contentDocument.getElementById('sr-canvas').height]")
+    raw = page.evaluate(f"{live}.readTones()")
+    import base64
+
+    got = np.frombuffer(base64.b64decode(raw["tones"]), np.uint8).reshape(raw["height"], raw["width"]).astype(int) - 1
+    view = camera.with_size(*size)
+    ref = render_tones(fitted, gbuffer(mesh, view), unit([0.5, 0.6, -0.6]), view)
+    assert agreement(ref, got) >= PARITY
+    assert frame.locator("#sr-keys button").count() == 2
