@@ -95,7 +95,7 @@ def main(argv=None) -> int:
     write_s = time.perf_counter() - t0
     n_tri = len(load_mesh(big).faces)
 
-    print(f"chromium {exe}, flags {' '.join(CHROMIUM_ARGS)}; load average {os.getloadavg()[0]:.2f} at the start")
+    print(f"page written; timing in chromium {exe}, flags {' '.join(CHROMIUM_ARGS)}; load average {os.getloadavg()[0]:.2f} at the start")
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=exe, args=list(CHROMIUM_ARGS))
         page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
@@ -108,7 +108,8 @@ def main(argv=None) -> int:
             page.wait_for_function("window.shadingrig && window.shadingrig.ready", timeout=120_000)
             w, h = page.evaluate("[document.getElementById('sr-canvas').width, document.getElementById('sr-canvas').height]")
             assert (w, h) == (WIDTH, HEIGHT), (w, h)
-            results[blend] = time_frames(page, args.frames, args.rounds)
+            # the inline blend is ~10x slower a frame: fewer frames for it
+            results[blend] = time_frames(page, args.frames, args.rounds) if blend == "pass" else time_frames(page, 2, 1)
         cover = page.evaluate("(() => { const t = shadingrig.readTones(); const s = atob(t.tones); let n = 0;"
                               " for (let i = 0; i < s.length; i++) if (s.charCodeAt(i)) n++; return n / s.length; })()")
         r = results["pass"]
