@@ -246,6 +246,25 @@ def test_parity_where_the_blend_goes(tmp_path, page, blend, where):
     check_parity(page, rig, mesh, cam, [(unit(k[0] + k[1] + k[2]), None), (k[1], None)], f"blend {blend}")
 
 
+def test_parity_orthographic_outline_and_no_edits(tmp_path, page):
+    """An orthographic camera (the view vector is the camera's direction for the outline), and a rig with
+    no edits at all (the plain toon)."""
+    rig = Rig.load(RIG)
+    rig = rig.replace(toon=rig.toon.replace(outline_threshold=0.3))
+    mesh = load_mesh(rig.mesh_path)
+    c = Camera.from_dict(CAMERA)
+    ortho = Camera(position=c.position, target=c.target, up=c.up, width=256, height=192, projection="orthographic",
+                   ortho_height=1.1 * mesh.diagonal, fov=None)
+    html = write_page(tmp_path, rig, mesh)
+    open_view(page, html, camera=ortho.to_dict(), ui="0")
+    check_parity(page, rig, mesh, ortho, [((-0.7, 0.4, -0.3), None), ((0.5, 0.6, -0.6), None)], "orthographic, outline")
+    assert (render_tones(rig, gbuffer(mesh, ortho), unit((0.5, 0.6, -0.6)), ortho) == 3).sum() > 200  # outlines drawn
+    bare = rig.replace(edits=())
+    html = write_page(tmp_path, bare, mesh, "bare")
+    open_view(page, html, camera=ortho.to_dict(), ui="0")
+    check_parity(page, bare, mesh, ortho, [((0.2, 0.5, -0.8), None)], "no edits")
+
+
 # ---------------------------------------------------------------- interaction
 def test_drag_the_light(tmp_path, page):
     """Dragging on the light sphere moves the light to the point under the pointer; the picture follows the rig."""
