@@ -182,6 +182,10 @@ def fit_cmd(
     out: Path = typer.Option(..., "-o", "--out", help="Folder for rig.json, report.html and images (an earlier fit there is moved to DIR/history/NNN/)."),
     init: Optional[Path] = typer.Option(None, "--init", help="Start from this rig; its edits marked locked keep their values, and the output keeps its edit order."),
     lock: Optional[list[str]] = typer.Option(None, "--lock", metavar="NAME", help="Lock this edit of the --init rig by name: it keeps its values (and is saved locked). Repeat for more; adds to the job's fit.lock."),
+    gain_range: Optional[str] = typer.Option(None, "--gain-range", metavar="MIN:MAX", help="Keep every edit's |gain| within MIN..MAX (0 <= MIN < MAX <= 4); the job's fit.gain_range.", show_default="0:3"),
+    size_range: Optional[str] = typer.Option(None, "--size-range", metavar="MIN:MAX", help="Keep every edit's size (units of pi radians) within MIN..MAX (0 < MIN < MAX <= 1); the job's fit.size_range.", show_default="0.01:1"),
+    locator_distance: Optional[str] = typer.Option(None, "--locator-distance", metavar="MIN:MAX", help="Keep the locators MIN..MAX bounding-box diagonals out from the mesh's surface (0 <= MIN < MAX <= 2); the job's fit.locator_distance.", show_default="0:0.5"),
+    one_edit_per_region: bool = typer.Option(False, "--one-edit-per-region", help="One edit per painted region (matched across keys), no re-seeding where the rig is still wrong; the job's fit.one_edit_per_region."),
     name: Optional[str] = typer.Option(None, "--name", help="The rig's name; export names its files and prims after it.", show_default="the job's name; for a job.json without one, the mesh's stem"),
     min_iou: Optional[float] = typer.Option(None, "--min-iou", help="Exit 1 when a key's shadow IoU is below this.", show_default="the job's fit.min_iou, 0.9"),
     allow_unpainted: bool = typer.Option(False, "--allow-unpainted", help="Fit even when no target differs from the plain toon (untouched templates): still a warning, and the exit code is the fit's."),
@@ -198,8 +202,11 @@ def fit_cmd(
 
     try:
         with make_progress(quiet or as_json) as progress:
+            limits = fit_limit_overrides(gain_range=gain_range, size_range=size_range, locator_distance=locator_distance,
+                                         one_edit_per_region=one_edit_per_region)
             summary = run_job(job, out, init=init, min_iou=min_iou, progress=progress, loo=False if no_loo else None,
-                              name=name, allow_unpainted=allow_unpainted, lock=tuple(lock or ()))
+                              name=name, allow_unpainted=allow_unpainted, lock=tuple(lock or ()),
+                              overrides={"fit": limits} if limits else None)
     except ShadingRigError as e:
         raise _fail(str(e))
     if as_json:
@@ -213,6 +220,33 @@ def fit_cmd(
         typer.echo("nothing fitted: paint over the templates, or give --allow-unpainted to fit them as they are", err=True)
         raise typer.Exit(1)
     raise typer.Exit(0 if summary["ok"] else 1)
+
+
+def fit_limit_overrides(**options) -> dict:
+    """The ``fit`` block entries of ``shadingrig fit``'s artist's limits: ``MIN:MAX`` texts as ``[min, max]``
+    (checked by the job's rules), ``one_edit_per_region`` only when given. A text that is not two numbers is a
+    ``ShadingRigError`` naming the option."""
+    out: dict = {}
+    for name, value in options.items():
+        if isinstance(value, bool):
+            if value:
+                out[name] = True
+            continue
+        if value is None:
+            continue
+        parts = value.split(":")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            out[name] = [float(parts[0]), float(parts[1])]
+        except ValueError:
+            raise ShadingRigError(f"--{name.replace('_', '-')} must be MIN:MAX (two numbers), got {value!r}") from None
+        from shadingrig.fit._job import _range_problems
+
+        problems = _range_problems(name, out[name])
+        if problems:
+            raise ShadingRigError(problems[0].replace(f"fit.{name}", f"--{name.replace('_', '-')}"))
+    return out
 
 
 def fit_summary_lines(summary: dict) -> list[str]:

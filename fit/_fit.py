@@ -39,9 +39,9 @@ from shadingrig.rigs._errors import ShadingRigError
 from shadingrig.rigs._lights import FORWARD_AXES, UP_AXES
 
 from ._init import HIGHLIGHT, LIT, SHADOW, View, group_regions, regions, seed_group
-from ._params import DEFAULT_FREE, PARAM_NAMES, Scale, anchor_frames, check_free, pack, params_to_numpy, unpack
+from ._params import DEFAULT_FREE, GAIN_MAX, PARAM_NAMES, SIZE_MIN, Scale, anchor_frames, check_free, pack, params_to_numpy, unpack
 from ._residual import Coupling, Fixed, KeyData, coupling_features
-from ._shell import make_shell
+from ._shell import SHELL_MAX, SHELL_MIN, make_shell
 from ._solve import DEFAULT_SCHEDULE, Stage, StageResult, block_hard_field, enable_compilation_cache, hard_field, run_stage
 from ._sweep import neighbour_pairs
 
@@ -79,6 +79,12 @@ class FitSettings:
     min_region_fraction: float = 0.002
     prune_fraction: float = 0.0005
     seed: int = 0
+    gain_range: tuple[float, float] = (0.0, GAIN_MAX)
+    """The range of ``|G|`` the fit keeps every edit's gain in (the artist's limit; MODEL.md allows up to 4)."""
+    size_range: tuple[float, float] = (SIZE_MIN, 1.0)
+    """The range of ``size`` (units of π radians) the fit keeps every edit in."""
+    shell_range: tuple[float, float] = (SHELL_MIN, SHELL_MAX)
+    """The locator's distance out from the mesh's outer surface, in bounding-box diagonals (``fit._shell``)."""
 
 
 @dataclass
@@ -398,7 +404,8 @@ class _RigSolver:
             self.blocks.append(row)
         self.pivot = np.asarray(self.mesh.centre, np.float64)
         dt = jnp.result_type(float)
-        self.scale = Scale(jnp.asarray(self.pivot, dt), jnp.asarray(self.mesh.diagonal, dt), make_shell(self.mesh, self.pivot))
+        self.scale = Scale(jnp.asarray(self.pivot, dt), jnp.asarray(self.mesh.diagonal, dt), make_shell(self.mesh, self.pivot),
+                           *map(float, self.settings.gain_range + self.settings.size_range + self.settings.shell_range))
         self.free = check_free(self.settings.free)
         self.tau_s = self.toon.shadow_threshold
         self.tau_h = self.toon.highlight_threshold

@@ -95,6 +95,12 @@ class FitOptions:
       characters, no two alike.
     - ``lock``: names of the ``--init`` rig's edits that keep their values
       (``shadingrig fit --lock NAME`` adds to them).
+    - ``gain_range``, ``size_range``, ``locator_distance``: the artist's limits,
+      ``(min, max)`` or ``None`` for the fitter's own (``RANGE_LIMITS``): ``|G|``
+      within [0, 4], ``size`` within (0, 1] (units of π radians), the locator's
+      distance out from the mesh's outer surface within [0, 2] bounding-box diagonals.
+    - ``one_edit_per_region``: one edit per painted region (matched across keys),
+      no re-seeding where the rig is still wrong (``reseed_rounds`` 0).
 
     A key of the block not named here is refused ("did you mean ...").
 
@@ -112,6 +118,10 @@ class FitOptions:
     prune_fraction: float | None = None
     names: tuple[tuple[str, str], ...] = ()
     lock: tuple[str, ...] = ()
+    gain_range: tuple[float, float] | None = None
+    size_range: tuple[float, float] | None = None
+    locator_distance: tuple[float, float] | None = None
+    one_edit_per_region: bool = False
 
     def __post_init__(self) -> None:
         problems = _fit_problems(self.max_edits, self.free, self.min_iou, self.backend, self.seed, "fit")
@@ -128,8 +138,18 @@ class FitOptions:
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating))
                                   or not 0 <= v < 1):
                 problems.append(f"fit.{name} must be a number in [0, 1), got {v!r}")
+        for name in RANGE_LIMITS:
+            problems += _range_problems(name, getattr(self, name))
+        if not isinstance(self.one_edit_per_region, bool):
+            problems.append(f"fit.one_edit_per_region must be true or false, got {self.one_edit_per_region!r}")
+        elif self.one_edit_per_region and self.reseed_rounds not in (None, 0):
+            problems.append("fit.one_edit_per_region means no re-seeding: leave out fit.reseed_rounds "
+                            f"(it says {self.reseed_rounds!r})")
         if problems:
             raise ShadingRigError("; ".join(problems))
+        for name in RANGE_LIMITS:
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
         object.__setattr__(self, "free", tuple(self.free))
         object.__setattr__(self, "max_edits", int(self.max_edits))
         object.__setattr__(self, "seed", int(self.seed))
@@ -157,6 +177,9 @@ class FitOptions:
             d["names"] = tuple((str(k), v) for k, v in n.items())
         if isinstance(d.get("lock"), list):
             d["lock"] = tuple(d["lock"])
+        for name in RANGE_LIMITS:
+            if isinstance(d.get(name), list):
+                d[name] = tuple(d[name])
         return cls(**d)
 
     def to_dict(self) -> dict[str, Any]:
@@ -176,7 +199,39 @@ class FitOptions:
             d["names"] = dict(self.names)
         if self.lock:
             d["lock"] = list(self.lock)
+        for name in RANGE_LIMITS:
+            if getattr(self, name) is not None:
+                d[name] = list(getattr(self, name))
+        if self.one_edit_per_region:
+            d["one_edit_per_region"] = True
         return d
+
+
+RANGE_LIMITS: dict[str, tuple[float, float, bool, str]] = {
+    "gain_range": (0.0, 4.0, False, "|gain|"),
+    "size_range": (0.0, 1.0, True, "size (units of π radians)"),
+    "locator_distance": (0.0, 2.0, False, "the locator's distance from the surface (bounding-box diagonals)"),
+}
+"""Per artist's limit of a job's ``fit`` block: the widest ``[lo, hi]`` it may say, whether ``lo`` itself is
+excluded (a size of 0 is no edit), and what it limits. A range is ``[min, max]`` with ``min < max``."""
+
+
+def _range_problems(name: str, value: Any) -> list[str]:
+    """What is wrong with a ``fit.<name>`` range (``RANGE_LIMITS``), if anything."""
+    if value is None:
+        return []
+    lo, hi, open_lo, what = RANGE_LIMITS[name]
+    ok = (isinstance(value, (tuple, list)) and len(value) == 2
+          and all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+                  for v in value))
+    if ok:
+        a, b = float(value[0]), float(value[1])
+        ok = (a > lo if open_lo else a >= lo) and a < b <= hi
+    if ok:
+        return []
+    shown = list(value) if isinstance(value, tuple) else value
+    return [f"fit.{name} must be [min, max] of {what} with {lo:g} {'<' if open_lo else '≤'} min < max ≤ {hi:g}, "
+            f"got {shown!r}"]
 
 
 def _names_problems(names: Any) -> list[str]:

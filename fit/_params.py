@@ -69,11 +69,20 @@ def check_free(free: Sequence[str]) -> tuple[str, ...]:
 
 
 class Scale(NamedTuple):
-    """The mesh's scale for the position and radius maps: pivot, diagonal, outer-radius shell."""
+    """The mesh's scale for the position and radius maps: pivot, diagonal, outer-radius shell; and the ranges the
+    fitter keeps ``|G|`` (``gain_min``/``gain_max``), ``size`` (``size_min``/``size_max``, units of π) and the
+    locator's height over the shell (``shell_min``/``shell_max``, bounding-box diagonals) within (the artist's
+    limits, ``FitSettings``; defaults ``GAIN_MAX``, ``SIZE_MIN`` to 1, ``SHELL_MIN`` to ``SHELL_MAX``)."""
 
     centre: Float[Array, "3"]
     diagonal: Float[Array, ""]
     shell: Shell
+    gain_min: float = 0.0
+    gain_max: float = GAIN_MAX
+    size_min: float = SIZE_MIN
+    size_max: float = 1.0
+    shell_min: float = SHELL_MIN
+    shell_max: float = SHELL_MAX
 
 
 def anchor_frames(directions: Float[np.ndarray, "E 3"]) -> Float[np.ndarray, "E 3 3"]:
@@ -94,7 +103,7 @@ def position_from_raw(raw: Float[Array, "3"], anchor: Float[Array, "3 3"], scale
     """The locator of raw ``(a, b, raw_h)`` about the edit's anchor frame (JAX)."""
     v = anchor[0] + raw[0] * anchor[1] + raw[1] * anchor[2]
     u = v / jnp.sqrt(jnp.sum(v * v))
-    h = SHELL_MIN + (SHELL_MAX - SHELL_MIN) / (1.0 + jnp.exp(-raw[2]))
+    h = scale.shell_min + (scale.shell_max - scale.shell_min) / (1.0 + jnp.exp(-raw[2]))
     return scale.centre + (outer_radius(scale.shell, u) + scale.diagonal * h) * u
 
 
@@ -112,7 +121,7 @@ def position_to_raw(p: Float[np.ndarray, "*E 3"], anchor: Float[np.ndarray, "*E 
     v = anchor[..., 0, :] + a[..., None] * anchor[..., 1, :] + b[..., None] * anchor[..., 2, :]
     u = v / np.linalg.norm(v, axis=-1, keepdims=True)
     h = (r - outer_radius_np(scale.shell, u)) / float(scale.diagonal)
-    raw_h = _logit((h - SHELL_MIN) / (SHELL_MAX - SHELL_MIN))
+    raw_h = _logit((h - scale.shell_min) / (scale.shell_max - scale.shell_min))
     return np.stack([a, b, raw_h], axis=-1)
 
 
@@ -133,9 +142,11 @@ def to_raw(name: str, value: np.ndarray, scale: Scale, anchor: np.ndarray | None
             raise ValueError("position needs the edits' anchor frames")
         return position_to_raw(v, anchor, scale)
     if name == "gain":
-        return _logit(np.clip(np.abs(v) / GAIN_MAX, 1e-4, 1 - 1e-4))
+        g0, g1 = float(scale.gain_min), float(scale.gain_max)
+        return _logit(np.clip((np.abs(v) - g0) / (g1 - g0), 1e-4, 1 - 1e-4))
     if name == "size":
-        return _logit((v - SIZE_MIN) / (1.0 - SIZE_MIN))
+        s0, s1 = float(scale.size_min), float(scale.size_max)
+        return _logit((v - s0) / (s1 - s0))
     if name == "rotation":
         return np.deg2rad(v)
     if name in ("bend", "bulge"):
@@ -155,9 +166,9 @@ def from_raw(name: str, raw: Float[Array, "*E"], scale: Scale) -> Float[Array, "
     ``gain`` gives the magnitude; ``unpack_one`` applies the edit's sign (``position``: ``position_from_raw``).
     """
     if name == "gain":
-        return GAIN_MAX / (1.0 + jnp.exp(-raw))
+        return scale.gain_min + (scale.gain_max - scale.gain_min) / (1.0 + jnp.exp(-raw))
     if name == "size":
-        return SIZE_MIN + (1.0 - SIZE_MIN) * (1.0 / (1.0 + jnp.exp(-raw)))
+        return scale.size_min + (scale.size_max - scale.size_min) * (1.0 / (1.0 + jnp.exp(-raw)))
     if name == "rotation":
         return jnp.rad2deg(raw)
     if name in ("bend", "bulge"):

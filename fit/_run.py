@@ -213,11 +213,24 @@ def name_fitted_edits(rig: Rig, job: Job, mesh, keys, per_frame: Mapping[str, tu
     return named, cards
 
 
+def artist_limits(o) -> dict[str, Any]:
+    """The ``FitSettings`` fields of a job's artist's limits (``fit.gain_range``, ``size_range``, ``locator_distance``,
+    ``one_edit_per_region``: ``reseed_rounds`` 0), only those the job sets."""
+    kw: dict[str, Any] = {}
+    for field_name, setting in (("gain_range", "gain_range"), ("size_range", "size_range"), ("locator_distance", "shell_range")):
+        if getattr(o, field_name) is not None:
+            kw[setting] = tuple(getattr(o, field_name))
+    if o.one_edit_per_region:
+        kw["reseed_rounds"] = 0
+    return kw
+
+
 def settings_from_job(job: Job) -> FitSettings:
     """The solver settings of a job's ``fit`` block."""
     o = job.fit_options
     kw: dict[str, Any] = {name: getattr(o, name) for name in ("reseed_rounds", "min_region_fraction", "prune_fraction")
                           if getattr(o, name) is not None}
+    kw.update(artist_limits(o))
     try:
         free = check_free(o.free)
     except ValueError as e:
@@ -382,7 +395,9 @@ def run_job(
         "keys": [{k: v for k, v in row.items() if k != "seconds"} for row in key_rows],
         "edits": len(rig.edits),
         "min_iou": threshold,
-        "settings": {"max_edits": settings.max_edits, "free": list(settings.free), "backend": settings.backend},
+        "settings": {"max_edits": settings.max_edits, "free": list(settings.free), "backend": settings.backend,
+                     "gain_range": list(settings.gain_range), "size_range": list(settings.size_range),
+                     "locator_distance": list(settings.shell_range)},
     }
     rig = rig.replace(fit=fit_block)
     out.mkdir(parents=True, exist_ok=True)

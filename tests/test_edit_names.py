@@ -221,3 +221,109 @@ def test_lock_of_a_name_the_init_rig_has_not_is_one_line_before_any_solve(fitted
     job.write_text(json.dumps(data))
     fc.assert_user_error(fc.run("fit", job, "-o", tmp_path / "c", "--init", init_path), "lock")
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+# ------------------------------------------------------------------ the artist's limits
+
+
+def test_the_parameter_maps_keep_the_artists_ranges():
+    import jax.numpy as jnp
+
+    from shadingrig.fit._params import Scale, anchor_frames, from_raw, position_from_raw, to_raw
+    from shadingrig.fit._shell import make_shell, outer_radius_np
+
+    mesh = ft.load_mesh(ft.MESH_PATH)
+    pivot = np.asarray(mesh.centre, float)
+    scale = Scale(jnp.asarray(pivot), jnp.asarray(mesh.diagonal), make_shell(mesh, pivot),
+                  gain_min=0.2, gain_max=1.5, size_min=0.02, size_max=0.1, shell_min=0.05, shell_max=0.1)
+    raw = np.linspace(-30.0, 30.0, 61)
+    for name, (lo, hi) in (("gain", (0.2, 1.5)), ("size", (0.02, 0.1))):
+        v = np.asarray(from_raw(name, jnp.asarray(raw), scale))
+        assert v.min() >= lo - 1e-6 and v.max() <= hi + 1e-6 and v.max() - v.min() > 0.9 * (hi - lo)
+        inside = np.linspace(lo, hi, 7)[1:-1]
+        np.testing.assert_allclose(np.asarray(from_raw(name, jnp.asarray(to_raw(name, inside, scale)), scale)), inside, rtol=1e-4)
+    anchors = anchor_frames(np.array([[0.0, 0.3, 1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.2]]))
+    for a in anchors:
+        for h in (-30.0, 0.0, 30.0):
+            p = np.asarray(position_from_raw(jnp.asarray([0.1, -0.2, h]), jnp.asarray(a), scale))
+            v = p - pivot
+            u = v / np.linalg.norm(v)
+            height = (np.linalg.norm(v) - float(outer_radius_np(scale.shell, u[None])[0])) / mesh.diagonal
+            assert 0.05 - 1e-4 <= height <= 0.1 + 1e-4
+    default = Scale(jnp.asarray(pivot), jnp.asarray(mesh.diagonal), make_shell(mesh, pivot))
+    assert float(from_raw("gain", jnp.asarray(30.0), default)) == pytest.approx(3.0)  # the fitter's own, unchanged
+
+
+def test_limit_options_reach_the_solve_and_the_rig_records_them(fitted, tmp_path, monkeypatch):
+    seen = []
+
+    def stand_in(mesh, keys, toon, *, settings=None, **kw):
+        seen.append(settings)
+        return fc._truth_fit(fitted["truth"], [])(mesh, keys, toon, settings=settings, **kw)
+
+    monkeypatch.setattr(run_module, "fit_rig", stand_in)
+    out = tmp_path / "out"
+    r = fc.run("fit", fitted["job"], "-o", out, "--gain-range", "0:1.5", "--size-range", "0.02:0.1",
+               "--locator-distance", "0.01:0.2", "--one-edit-per-region", "--quiet", "--min-iou", "0", "--no-loo")
+    assert r.exit_code == 0, (r.output, r.exception)
+    s = seen[-1]
+    assert (s.gain_range, s.size_range, s.shell_range, s.reseed_rounds) == ((0.0, 1.5), (0.02, 0.1), (0.01, 0.2), 0)
+    recorded = json.loads((out / "rig.json").read_text())["fit"]["settings"]
+    assert (recorded["gain_range"], recorded["size_range"], recorded["locator_distance"]) == ([0, 1.5], [0.02, 0.1], [0.01, 0.2])
+    # the job's fit block says the same; the command line's option wins over it
+    data = json.loads(fitted["job"].read_text())
+    data["fit"] = {"loo": False, "gain_range": [0.5, 2.0], "size_range": [0.05, 0.5]}
+    job = fitted["job"].with_name("job_limits.json")
+    job.write_text(json.dumps(data))
+    r = fc.run("fit", job, "-o", tmp_path / "j", "--size-range", "0.1:0.2", "--quiet", "--min-iou", "0")
+    assert r.exit_code == 0, (r.output, r.exception)
+    assert (seen[-1].gain_range, seen[-1].size_range, seen[-1].reseed_rounds) == ((0.5, 2.0), (0.1, 0.2), 3)
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--gain-range", "2:1"), "--gain-range must be [min, max] of |gain|"),
+    (("--gain-range", "0:5"), "max ≤ 4"),
+    (("--size-range", "0:0.3"), "0 < min"),
+    (("--locator-distance", "0.1"), "--locator-distance must be MIN:MAX"),
+    (("--size-range", "a:b"), "two numbers"),
+])
+def test_bad_limits_are_one_line_before_any_solve(fitted, tmp_path, monkeypatch, args, words):
+    monkeypatch.setattr(run_module, "fit_rig", _refuse)
+    fc.assert_user_error(fc.run("fit", fitted["job"], "-o", tmp_path / "o", *args), words)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_a_real_fit_keeps_the_artists_limits(tmp_path):
+    """Suzanne at 64², one key, a dark ellipse painted over the lit face (``test_fit_cli``'s loop), fitted as it is
+    and within limits that the plain fit's edit is outside: the limited fit's every key keeps them."""
+    from shadingrig.fit._shell import make_shell, outer_radius_np
+    from shadingrig.render import Camera, load_mesh
+
+    mesh = load_mesh(ft.MESH_PATH)
+    cam = Camera.framing(mesh, ft.SIZE, ft.SIZE, direction=(0.0, 0.2, 1.0))
+    job = ft.write_job(tmp_path, [{"name": "key0", "light": [float(x) for x in ft.LIGHT]}], cam)
+    assert fc.run("paintover", job, "-o", tmp_path / "paint").exit_code == 0
+    fc.paint_ellipse(tmp_path / "paint" / "key0.png", tmp_path / "paint" / "key0.png")
+    pivot = np.asarray(mesh.centre, float)
+    shell = make_shell(mesh, pivot)
+
+    def worst(rig_path):
+        """The largest |gain|, size and locator distance (diagonals) over every edit's keys."""
+        out = np.zeros(3)
+        for e in Rig.load(rig_path).edits:
+            for k in e.keys:
+                v = np.asarray(k.position) - pivot
+                h = (np.linalg.norm(v) - float(outer_radius_np(shell, (v / np.linalg.norm(v))[None])[0])) / mesh.diagonal
+                out = np.maximum(out, [abs(k.gain), k.size, h])
+        return out
+
+    limits = np.array([1.5, 0.1, 0.1])
+    r = fc.run("fit", tmp_path / "paint" / "job.json", "-o", tmp_path / "plain", "--quiet", "--min-iou", "0")
+    assert r.exit_code == 0, (r.output, r.exception)
+    assert np.any(worst(tmp_path / "plain" / "rig.json") > limits + 1e-3)  # the limits below bite
+    r = fc.run("fit", tmp_path / "paint" / "job.json", "-o", tmp_path / "limited", "--quiet", "--min-iou", "0",
+               "--gain-range", "0:1.5", "--size-range", "0.02:0.1", "--locator-distance", "0:0.1")
+    assert r.exit_code == 0, (r.output, r.exception)
+    assert Rig.load(tmp_path / "limited" / "rig.json").edits
+    assert np.all(worst(tmp_path / "limited" / "rig.json") <= limits + 1e-4)
