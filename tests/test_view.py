@@ -127,6 +127,13 @@ def test_view_writes_one_self_contained_page(tmp_path):
     assert text.count("</script>") == text.count("<script")  # no data closed a script early
     mesh = load_mesh(rig.mesh_path)
     assert 36 * len(mesh.faces) < len(text) < 36 * len(mesh.faces) * 1.34 + 200_000  # binary buffers, base64
+    # names are data: an edit called </script> neither ends the data early nor runs
+    hostile = rig.replace(name="</script><script>alert(1)</script>",
+                          edits=(rig.edits[0].replace(name="</script><b>x"),) + rig.edits[1:])
+    text = viewer_html(hostile, mesh)
+    assert text.count("</script>") == text.count("<script") == 8 and "<b>x" not in text
+    data = text.split('<script type="application/json" id="sr-data">', 1)[1].split("</script>", 1)[0]
+    assert json.loads(data)["edits"][0]["name"] == "</script><b>x"
 
 
 def test_view_bad_rig_is_the_render_error(tmp_path):
@@ -238,6 +245,7 @@ def test_parity_where_the_blend_goes(tmp_path, page, blend, where):
     """The blend pass's output in a uniform buffer (the default), in a float texture (rigs with more edits than
     a uniform block holds), or the key blend inside the shading pass (no float render targets): one image."""
     rig, cam = _model_rig("spot", 3, 3, seed=5)
+    rig = rig.replace(edits=(rig.edits[0].replace(projection="light"),) + rig.edits[1:])  # z = L for one edit
     mesh = load_mesh(rig.mesh_path)
     html = write_page(tmp_path, rig, mesh)
     open_view(page, html, camera=cam.to_dict(), ui="0", blend=blend)
@@ -263,6 +271,32 @@ def test_parity_orthographic_outline_and_no_edits(tmp_path, page):
     html = write_page(tmp_path, bare, mesh, "bare")
     open_view(page, html, camera=ortho.to_dict(), ui="0")
     check_parity(page, bare, mesh, ortho, [((0.2, 0.5, -0.8), None)], "no edits")
+
+
+def test_parity_z_up(tmp_path, page):
+    """A Z-up rig (Blender's convention): the model rig turned (x, y, z) → (x, −z, y) with its mesh and camera."""
+    import trimesh
+
+    base, cam = _model_rig("spot", 4, 3, seed=21)
+    turn = lambda v: (float(v[0]), float(-v[2]), float(v[1]))  # noqa: E731
+    src = load_mesh(base.mesh_path)
+    trimesh.Trimesh(np.asarray([turn(v) for v in src.vertices]), src.faces, process=False).export(tmp_path / "spot_z.obj")
+    mesh = load_mesh(tmp_path / "spot_z.obj")
+    edits = tuple(e.replace(keys=tuple(k.replace(light=turn(k.light), position=turn(k.position)) for k in e.keys),
+                            pivot=None if e.pivot is None else turn(e.pivot)) for e in base.edits)
+    rig = base.replace(edits=edits, pivot=turn(base.pivot), up="Z", mesh_path=str(tmp_path / "spot_z.obj"))
+    zcam = Camera(position=turn(cam.position), target=turn(cam.target), up=(0.0, 0.0, 1.0), fov=cam.fov, width=256, height=256)
+    html = write_page(tmp_path, rig, mesh)
+    open_view(page, html, camera=zcam.to_dict(), ui="0")
+    k = [np.asarray(x.light) for x in rig.edits[0].keys]
+    check_parity(page, rig, mesh, zcam, [(k[0], None), (unit(k[0] + k[1] + k[2]), None)], "Z up")
+    # the same picture as the Y-up rig it was turned from
+    y_ref = render_tones(base, gbuffer(src, cam.with_size(256, 256)), base.edits[0].keys[0].light, cam.with_size(256, 256))
+    assert agreement(y_ref, tones_at(page, k[0])) >= PARITY
+    # azimuth and elevation follow the rig's up axis: elevation 90° is +Z
+    page.evaluate("document.getElementById('sr-el').value = 90; document.getElementById('sr-el').dispatchEvent(new Event('input'))")
+    page.wait_for_timeout(50)
+    assert np.allclose(page.evaluate("shadingrig.state.light"), [0.0, 0.0, 1.0], atol=1e-6)
 
 
 # ---------------------------------------------------------------- interaction
