@@ -249,10 +249,22 @@ def fit_limit_overrides(**options) -> dict:
     return out
 
 
+def edit_card_lines(cards: list) -> list[str]:
+    """One line per fitted edit: its name, what it does, the painted regions it serves (``summary["edit_cards"]``)."""
+    does = {"light": "adds light", "shadow": "adds shadow", "highlight": "adds a highlight"}
+    lines = [f"edits ({len(cards)}; see the report's cards):"] if cards else []
+    for c in cards:
+        serves = ", ".join(f"{r['painting']} region {r['region']} ({100 * r['share']:.0f} %)" for r in c["serves"])
+        locked = ", locked" if c.get("locked") else ""
+        lines.append(f"  {c['name']}: {does.get(c['tone'], c['tone'])}{locked}; serves {serves or 'no painted region'}")
+    return lines
+
+
 def fit_summary_lines(summary: dict) -> list[str]:
     """What ``shadingrig fit`` prints: per key, between neighbouring keys, leave-one-key-out, the files."""
     lines = [f"{k['name']}: IoU {k['iou']:.3f}  accuracy {k['accuracy']:.4f}  boundary {k['boundary_px']:.2f} px"
              for k in summary["keys"]]
+    lines += edit_card_lines(summary.get("edit_cards") or [])
     from shadingrig.fit._report import flagged
 
     pairs = summary.get("stability") or []

@@ -327,3 +327,14 @@ def test_a_real_fit_keeps_the_artists_limits(tmp_path):
     assert r.exit_code == 0, (r.output, r.exception)
     assert Rig.load(tmp_path / "limited" / "rig.json").edits
     assert np.all(worst(tmp_path / "limited" / "rig.json") <= limits + 1e-4)
+
+
+def test_fit_prints_each_edit_with_what_it_does_and_serves(fitted, tmp_path, monkeypatch):
+    monkeypatch.setattr(run_module, "fit_rig", fc._truth_fit(fitted["truth"], []))
+    r = fc.run("fit", fitted["job"], "-o", tmp_path / "out", "--min-iou", "0", "--no-loo")
+    assert r.exit_code == 0, (r.output, r.exception)
+    cards = fitted["runs"]["auto"]["edit_cards"]
+    lines = r.stdout.splitlines()
+    at = lines.index(f"edits ({len(cards)}; see the report's cards):")
+    assert lines[at + 1].startswith(f"  {cards[0]['name']}: adds shadow; serves key_a region 1 (")
+    assert lines[at + 2] == f"  {cards[1]['name']}: adds light; serves no painted region"
