@@ -102,7 +102,7 @@ def test_flags_choices_defaults_and_required_options():
     render = run("render", "-h").stdout
     assert "mitsuba|embree" in _option_row(render, "--backend") and "[default: mitsuba]" in " ".join(render.split())
     assert "AZ0:AZ1:N" in _option_row(render, "--sweep") and "X,Y,Z" in _option_row(render, "--light")
-    assert "[default: the job's fit.min_iou, 0.9]" in " ".join(fit.split())  # a default in words, no (...)
+    assert "[default: the job's fit.min_iou, 0.9]" in " ".join(fit.replace("│", " ").split())  # in words, no (...)
     demo = " ".join(run("demo", "-h").stdout.split())
     assert "[default: shadingrig-demo]" in demo and "[default: fit]" in demo
 
