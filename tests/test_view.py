@@ -136,6 +136,19 @@ def test_view_writes_one_self_contained_page(tmp_path):
     assert json.loads(data)["edits"][0]["name"] == "</script><b>x"
 
 
+def test_the_page_parts_ship_as_package_data():
+    import tomllib
+    from importlib import resources
+
+    from shadingrig.render._viewer import TEMPLATE_FILES
+
+    folder = resources.files("shadingrig.render").joinpath("viewer")
+    assert sorted(p.name for p in folder.iterdir() if p.is_file()) == sorted(TEMPLATE_FILES)
+    pyproject = tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text())
+    assert "viewer/*" in pyproject["tool"]["setuptools"]["package-data"]["shadingrig.render"]
+    assert any(d.startswith("playwright==") for d in pyproject["project"]["optional-dependencies"]["test"])
+
+
 def test_view_bad_rig_is_the_render_error(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "shadingrig.rig", "version": 2', encoding="utf-8")
@@ -349,6 +362,16 @@ def test_drag_the_light(tmp_path, page):
     page.mouse.click(box["x"] + sx, box["y"] + sy)
     page.wait_for_timeout(100)
     assert np.allclose(page.evaluate("shadingrig.state.light"), unit(key["light"]), atol=1e-9)
+    # play: the light moves along the great circle from the first key towards the next
+    marks = [unit(m["light"]) for m in page.evaluate("shadingrig.data.keyLights")]
+    page.locator("#sr-play").click()
+    page.wait_for_timeout(600)
+    page.locator("#sr-play").click()
+    Lp = unit(page.evaluate("shadingrig.state.light"))
+    ang = lambda a, b: np.arccos(np.clip(a @ b, -1, 1))  # noqa: E731
+    assert not page.evaluate("shadingrig.state.playing")
+    assert ang(Lp, marks[0]) > 1e-3 and abs(ang(Lp, marks[0]) + ang(Lp, marks[1]) - ang(marks[0], marks[1])) < 1e-5
+    page.evaluate("shadingrig.goToKey(shadingrig.data.keyLights[1].name)")
     page.locator("#sr-influence").check()  # the influence tint changes colours, not tones
     assert page.evaluate("shadingrig.state.influence") is True
     assert np.array_equal(read_tones(page), render_tones(rig, gb, unit(key["light"]), cam)) or \
