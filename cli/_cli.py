@@ -264,7 +264,6 @@ def fit_summary_lines(summary: dict) -> list[str]:
     """What ``shadingrig fit`` prints: per key, between neighbouring keys, leave-one-key-out, the files."""
     lines = [f"{k['name']}: IoU {k['iou']:.3f}  accuracy {k['accuracy']:.4f}  boundary {k['boundary_px']:.2f} px"
              for k in summary["keys"]]
-    lines += edit_card_lines(summary.get("edit_cards") or [])
     from shadingrig.fit._report import flagged
 
     pairs = summary.get("stability") or []
@@ -286,6 +285,7 @@ def fit_summary_lines(summary: dict) -> list[str]:
                 continue
             fit = f"  (fit {r['fit_iou']:.3f})" if r.get("fit_iou") is not None else ""
             lines.append(f"  {r['key']:<{width}}  IoU {r['iou']:.3f}  accuracy {r['accuracy']:.4f}{fit}")
+    lines += edit_card_lines(summary.get("edit_cards") or [])
     lines += [f"note: {n}" for n in summary.get("notes") or []]
     lines += [f"warning: {w}" for w in summary.get("warnings") or []]
     if summary.get("earlier"):
