@@ -32,7 +32,9 @@ from ._residual import Anneal, Coupling, Fixed, KeyData, block_field, column_nor
 
 
 COUPLE = 0.05
-"""The coupling of neighbouring keys relative to the hinge (``Stage.couple``)."""
+"""The coupling of neighbouring keys relative to the hinge (``Stage.couple``) while the edits find their shapes."""
+COUPLE_FIRM = 0.005
+"""The coupling of the full-size stages, a tenth of ``COUPLE`` (see ``DEFAULT_SCHEDULE``)."""
 
 
 @dataclass(frozen=True)
@@ -60,8 +62,8 @@ DEFAULT_SCHEDULE: tuple[Stage, ...] = (
     Stage(level=0, margin=0.15, mask_softness=0.3, reg=1e-5, max_steps=50),
     Stage(level=0, margin=0.08, mask_softness=0.15, reg=1e-6, max_steps=50),
     Stage(level=1, margin=0.04, mask_softness=0.06, reg=1e-6, max_steps=60),
-    Stage(level=2, margin=0.025, mask_softness=0.03, reg=1e-7, max_steps=100),
-    Stage(level=2, margin=0.015, mask_softness=0.02, reg=1e-7, max_steps=100),
+    Stage(level=2, margin=0.025, mask_softness=0.03, reg=1e-7, max_steps=100, couple=COUPLE_FIRM),
+    Stage(level=2, margin=0.015, mask_softness=0.02, reg=1e-7, max_steps=100, couple=COUPLE_FIRM),
 )
 """Coarse to fine, soft to firm (levels index the pyramid; the last level is full size).
 
@@ -73,6 +75,16 @@ hard model is what is scored, and a stage never replaces a better earlier answer
 Sweep of benchmarks/quality.py's cases at 128²: model IoU median 0.969 → 0.978, worst 0.897 → 0.938
 against the old last stages (0.015, 0.02), (0.002, 0.003) and 100 steps everywhere; most of a
 stage's time is at full size, so the coarse levels take fewer steps.
+
+The coupling of neighbouring keys is annealed too: ``COUPLE`` on the coarse levels, where the
+edits find their shapes and each stays one edit from key to key, and ``COUPLE_FIRM`` (a tenth) at
+full size, where a strong pull between keys would cost each key its fit: at ``COUPLE`` a locator
+swung 9° between keys (one coupling unit) costs as much as ~5 % of the pixels wrong by the margin.
+Measured on moving_model_case 6, 5, 0, 7 (128², two keys; worst key IoU / worst held-out IoU at
+t = ¼, ½, ¾): ``COUPLE`` throughout 0.853 0.955 0.867 0.926 / 0.838 0.801 0.827 0.856; annealed
+0.911 0.983 0.917 0.951 / 0.846 0.839 0.837 0.844; no coupling at all keeps the keys (0.949 0.985
+0.966 0.962) and loses the in-between (0.795 0.820 0.811 0.744). The Suzanne stroke: kept along the
+sweep 73 % → 85 %, keys 0.923 / 0.934 → 0.952 / 0.942.
 """
 
 
