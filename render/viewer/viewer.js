@@ -564,7 +564,7 @@
   let playT0 = 0;
   function play(now) {
     if (!S.playing) return;
-    const t = (now - playT0) / 1500;
+    const t = Math.max(0, now - playT0) / 1500;  // a frame's time stamp may precede the click
     if (D.drive === "frame") {
       const span = D.frames[1] - D.frames[0], n = Math.max(1, keyMarks.length - 1);
       S.frame = D.frames[0] + span * ((t / n) % 1);
