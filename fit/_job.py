@@ -310,7 +310,8 @@ class Job:
     (``"Y"`` or ``"Z"``); ``camera`` the job's camera; ``toon`` the toon
     bands (a rigs ``Toon``); ``tones`` 2 (shadow/lit) or 3
     (shadow/lit/highlight); ``palette`` ``None`` (targets painted in greys) or
-    tone name → ``(r, g, b)`` in [0, 1]; ``keyframes``; ``fit_options``.
+    tone name → ``(r, g, b)`` in [0, 1]; ``keyframes``; ``fit_options``;
+    ``units`` what one mesh unit is (a key of ``rigs.UNITS``; ``None``: metres), given to the rig.
     """
 
     path: Path
@@ -323,6 +324,7 @@ class Job:
     palette: dict[str, tuple[float, float, float]] | None
     keyframes: tuple[Keyframe, ...]
     fit_options: FitOptions
+    units: str | None = None
 
     def keyframe(self, name: str) -> Keyframe:
         """The keyframe called ``name``."""
@@ -647,6 +649,7 @@ def _build_job(data: Mapping[str, Any], path: Path, require_targets: bool) -> Jo
         palette=palette,
         keyframes=tuple(keyframes),
         fit_options=FitOptions.from_dict(fit),
+        units=data.get("units"),
     )
 
 
@@ -692,6 +695,7 @@ def job_to_dict(job: Job, base_dir: str | os.PathLike[str]) -> dict[str, Any]:
     palette = None if job.palette is None else {n: list(c) for n, c in job.palette.items()}
     return {
         "name": job.name,
+        **({"units": job.units} if job.units is not None else {}),
         "mesh": _rel(job.mesh_path, base),
         "up": job.up,
         "camera": job.camera.to_dict(),

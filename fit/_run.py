@@ -399,7 +399,7 @@ def run_job(
                      "gain_range": list(settings.gain_range), "size_range": list(settings.size_range),
                      "locator_distance": list(settings.shell_range)},
     }
-    rig = rig.replace(fit=fit_block)
+    rig = rig.replace(fit=fit_block, units=job.units if job.units is not None else rig.units)
     out.mkdir(parents=True, exist_ok=True)
     earlier = keep_earlier_fit(out)
     rig_path = rig.save(out / "rig.json")

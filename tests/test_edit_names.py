@@ -338,3 +338,24 @@ def test_fit_prints_each_edit_with_what_it_does_and_serves(fitted, tmp_path, mon
     at = lines.index(f"edits ({len(cards)}; see the report's cards):")
     assert lines[at + 1].startswith(f"  {cards[0]['name']}: adds shadow; serves key_a region 1 (")
     assert lines[at + 2] == f"  {cards[1]['name']}: adds light; serves no painted region"
+
+
+def test_the_jobs_units_reach_the_rig_and_a_bad_unit_is_refused(fitted, tmp_path, monkeypatch):
+    from shadingrig.rigs._rig import UNITS
+
+    schema = json.loads((run_module.Path(run_module.__file__).parent / "schema" / "job.schema.json").read_text())
+    assert schema["properties"]["units"]["enum"] == list(UNITS)  # one list of units for jobs and rigs
+    monkeypatch.setattr(run_module, "fit_rig", fc._truth_fit(fitted["truth"], []))
+    data = json.loads(fitted["job"].read_text())
+    data["units"] = "cm"
+    job = fitted["job"].with_name("job_cm.json")
+    job.write_text(json.dumps(data))
+    assert load_job(job).units == "cm"
+    r = fc.run("fit", job, "-o", tmp_path / "cm", "--quiet", "--min-iou", "0", "--no-loo")
+    assert r.exit_code == 0, (r.output, r.exception)
+    rig = Rig.load(tmp_path / "cm" / "rig.json")
+    assert rig.units == "cm" and rig.meters_per_unit == pytest.approx(0.01)
+    data["units"] = "furlong"
+    job.write_text(json.dumps(data))
+    with pytest.raises(ShadingRigError, match="units"):
+        load_job(job)
