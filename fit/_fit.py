@@ -42,7 +42,8 @@ from ._init import HIGHLIGHT, LIT, SHADOW, View, group_regions, regions, seed_gr
 from ._params import DEFAULT_FREE, GAIN_MAX, PARAM_NAMES, SIZE_MIN, Scale, anchor_frames, check_free, pack, params_to_numpy, unpack
 from ._residual import Coupling, Fixed, KeyData, coupling_features
 from ._shell import SHELL_MAX, SHELL_MIN, make_shell
-from ._solve import DEFAULT_SCHEDULE, Stage, StageResult, block_hard_field, enable_compilation_cache, hard_field, run_stage
+from ._solve import (DEFAULT_SCHEDULE, Stage, StageResult, block_hard_field, enable_compilation_cache, firm_without_pyramid,
+                     hard_field, run_stage)
 from ._sweep import neighbour_pairs
 
 Progress = Callable[[dict[str, Any]], None]
@@ -822,7 +823,9 @@ def fit_rig(
     else:
         rows, anchors = rs.seeds([[] for _ in keys], [], budget)
         names = _new_names([e.name for e in locked_edits], len(anchors))
-    rows = rs.solve(rows, anchors, settings.schedule)
+    cam = keys[0].paintings[0].camera
+    schedule = firm_without_pyramid(settings.schedule, _level_factors(cam.width, cam.height))
+    rows = rs.solve(rows, anchors, schedule)
 
     for _ in range(settings.reseed_rounds):
         room = budget - len(anchors)
@@ -832,7 +835,7 @@ def fit_rig(
         new_rows, new_anchors = rs.seeds(rows, anchors, min(room, 2))
         if not new_anchors:
             break
-        trial = rs.solve(_add(rows, new_rows), anchors + new_anchors, settings.schedule[-3:])
+        trial = rs.solve(_add(rows, new_rows), anchors + new_anchors, schedule[-3:])
         if rs.score(trial, anchors + new_anchors) >= before:
             break
         names += _new_names(names + [e.name for e in locked_edits], len(new_anchors))
@@ -848,7 +851,7 @@ def fit_rig(
         tried.add((names[i], names[j]))
         keep = [x for x in range(len(anchors)) if x != j]
         before = rs.score(rows, anchors)
-        trial = rs.solve(_select(rows, keep), [anchors[x] for x in keep], settings.schedule[-1:])
+        trial = rs.solve(_select(rows, keep), [anchors[x] for x in keep], schedule[-1:])
         if rs.score(trial, [anchors[x] for x in keep]) <= before + 0.0005:
             rows, anchors, names = trial, [anchors[x] for x in keep], [names[x] for x in keep]
 

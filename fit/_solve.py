@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import time
+import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -86,6 +87,20 @@ t = ¼, ½, ¾): ``COUPLE`` throughout 0.853 0.955 0.867 0.926 / 0.838 0.801 0.8
 0.966 0.962) and loses the in-between (0.795 0.820 0.811 0.744). The Suzanne stroke: kept along the
 sweep 73 % → 85 %, keys 0.923 / 0.934 → 0.952 / 0.942.
 """
+
+
+def firm_without_pyramid(schedule: tuple[Stage, ...], factors: list[int]) -> tuple[Stage, ...]:
+    """``schedule`` as it runs on a pyramid of downsampling ``factors`` (coarse first).
+
+    The default schedule lets the coupling go from ``COUPLE`` to ``COUPLE_FIRM`` once the edits have
+    found their shapes on the coarse levels. An image too small for a pyramid (every factor 1: under
+    96 px a side, ``fit._fit._level_factors``) has no coarse phase, and its ``COUPLE_FIRM`` stages keep
+    ``COUPLE``: the Suzanne stroke at 64² keeps 50 % of its pixels along the sweep with the coupling
+    let go, ≥ 60 % with it held (tests/test_between.py); at 128² letting it go lifts it from 73 % to 85 %.
+    """
+    if any(f > 1 for f in factors):
+        return schedule
+    return tuple(dataclasses.replace(st, couple=COUPLE) if st.couple == COUPLE_FIRM else st for st in schedule)
 
 
 def enable_compilation_cache(path: str | os.PathLike[str] | None = None) -> Path | None:

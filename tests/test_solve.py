@@ -115,3 +115,23 @@ def test_stages_of_different_lengths_share_one_compiled_solve():
     with pytest.raises(ValueError, match="max_steps"):
         run_stage(raw, fixed, data, coupling, Stage(level=2, margin=0.1, mask_softness=0.1, max_steps=MAX_STEPS + 1),
                   rs.free, rs.tau_s, rs.tau_h)
+
+
+def test_the_default_schedule_lets_the_coupling_go_at_full_size_only_after_a_coarse_level():
+    from shadingrig.fit._fit import _level_factors
+    from shadingrig.fit._solve import COUPLE, COUPLE_FIRM, DEFAULT_SCHEDULE, firm_without_pyramid
+
+    couples = [st.couple for st in DEFAULT_SCHEDULE]
+    full = max(st.level for st in DEFAULT_SCHEDULE)
+    assert couples == [COUPLE if st.level < full else COUPLE_FIRM for st in DEFAULT_SCHEDULE]
+    assert COUPLE_FIRM < COUPLE
+    # 128²: a pyramid (2, 2, 1): the schedule runs as written
+    assert _level_factors(128, 128) == [2, 2, 1]
+    assert firm_without_pyramid(DEFAULT_SCHEDULE, _level_factors(128, 128)) == DEFAULT_SCHEDULE
+    # 64²: no coarse level, so the coupling is held at COUPLE throughout; nothing else changes
+    held = firm_without_pyramid(DEFAULT_SCHEDULE, _level_factors(64, 64))
+    assert [st.couple for st in held] == [COUPLE] * len(DEFAULT_SCHEDULE)
+    assert [st.margin for st in held] == [st.margin for st in DEFAULT_SCHEDULE]
+    # a schedule of the user's own (no COUPLE_FIRM stage) is left as it is
+    own = (Stage(level=0, margin=0.1, mask_softness=0.1, couple=0.0),)
+    assert firm_without_pyramid(own, [1, 1, 1]) == own
