@@ -33,6 +33,7 @@ from scipy import ndimage
 
 from shadingrig.rigs import Rig
 
+from ._init import disagreement_components
 from ._names import edit_tone, gain_sign, place_words, edit_direction
 
 MIN_REGION_PIXELS = 4
@@ -109,13 +110,7 @@ def painted_regions(painting: str, labels: Int[np.ndarray, "H W"], plain: Int[np
     lab = np.asarray(labels)
     pl = np.asarray(plain)
     cared = np.asarray(care, bool) & (lab >= 0) & (pl >= 0)
-    found: list[tuple[int, np.ndarray]] = []
-    for sign, sel in ((1, cared & (lab > pl)), (-1, cared & (lab < pl))):
-        comp, n = ndimage.label(sel)
-        for k in range(1, n + 1):
-            m = comp == k
-            if np.count_nonzero(m) >= MIN_REGION_PIXELS:
-                found.append((sign, m))
+    found = disagreement_components(lab, pl, cared, MIN_REGION_PIXELS)
     found.sort(key=lambda sm: -int(np.count_nonzero(sm[1])))
     return tuple(PaintedRegion(painting, i + 1, s, m) for i, (s, m) in enumerate(found))
 

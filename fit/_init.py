@@ -76,6 +76,21 @@ class Region:
         return len(self.points)
 
 
+def disagreement_components(label: np.ndarray, current: np.ndarray, cared: np.ndarray, min_pixels: int
+                            ) -> list[tuple[int, np.ndarray]]:
+    """The connected components (4-neighbour) of the cared-for pixels painted brighter (sign +1) and darker
+    (−1) than ``current`` shows, of at least ``min_pixels`` pixels: ``(sign, mask)`` pairs, brighter
+    first, each in component order."""
+    out = []
+    for sign, sel in ((+1, cared & (label > current)), (-1, cared & (label < current))):
+        lab, count = ndimage.label(sel)
+        if count == 0:
+            continue
+        sizes = np.bincount(lab.ravel())
+        out += [(sign, lab == k) for k in np.nonzero(sizes >= min_pixels)[0] if k != 0]
+    return out
+
+
 def regions(
     views: Sequence[View],
     tau_s: float,
@@ -86,28 +101,18 @@ def regions(
     out: list[Region] = []
     for v in views:
         cared = v.mask & (v.label >= 0)
-        brighter = cared & (v.label > v.current)
-        darker = cared & (v.label < v.current)
-        for sign, sel in ((+1, brighter), (-1, darker)):
-            lab, count = ndimage.label(sel)
-            if count == 0:
-                continue
-            sizes = np.bincount(lab.ravel())
-            for k in np.nonzero(sizes >= min_pixels)[0]:
-                if k == 0:
-                    continue
-                m = lab == k
-                # the threshold the region must cross: τ_h where it needs highlight over lit
-                thr = tau_s
-                if tau_h is not None:
-                    painted = v.label[m]
-                    current = v.current[m]
-                    if sign > 0 and np.median(painted) == HIGHLIGHT and np.median(current) >= LIT:
-                        thr = tau_h
-                    if sign < 0 and np.median(painted) == LIT and np.median(current) == HIGHLIGHT:
-                        thr = tau_h
-                out.append(Region(sign, v.position[m].astype(np.float64), v.normal[m].astype(np.float64),
-                                  v.field[m].astype(np.float64), thr))
+        for sign, m in disagreement_components(v.label, v.current, cared, min_pixels):
+            # the threshold the region must cross: τ_h where it needs highlight over lit
+            thr = tau_s
+            if tau_h is not None:
+                painted = v.label[m]
+                current = v.current[m]
+                if sign > 0 and np.median(painted) == HIGHLIGHT and np.median(current) >= LIT:
+                    thr = tau_h
+                if sign < 0 and np.median(painted) == LIT and np.median(current) == HIGHLIGHT:
+                    thr = tau_h
+            out.append(Region(sign, v.position[m].astype(np.float64), v.normal[m].astype(np.float64),
+                              v.field[m].astype(np.float64), thr))
     out.sort(key=lambda r: -r.area)
     return out
 
