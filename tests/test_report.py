@@ -537,3 +537,16 @@ def test_report_with_cards_embeds_them_and_says_what_each_edit_does(tmp_path: Pa
         assert value in text
     empty = write_report(tmp_path / "none", [_key("k")], {}, cards=[]).read_text()
     assert "The rig has no edits" in empty
+
+
+def test_a_hostile_edit_name_is_text_in_the_cards():
+    import dataclasses
+    import html as html_module
+
+    from shadingrig.fit._cards import cards_html
+
+    name = '</td><script>alert(1)</script><img src=x onerror="y">'
+    card = dataclasses.replace(_card(), name=name)
+    page = cards_html([card], ["edit_x"], [b"\x89PNG"], [(8, 8)])
+    assert "<script" not in page and "onerror=\"y\"" not in page
+    assert page.count(html_module.escape(name)) >= 3  # the table, the heading and the caption: as text
