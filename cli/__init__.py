@@ -5,4 +5,4 @@ exporters), ``shadingrig.render`` (meshes, cameras, G-buffers and the model of
 MODEL.md in JAX) and ``shadingrig.fit`` (paintovers in, a rig out).
 """
 
-__version__ = "0.1.0"
+from .rigs._version import __version__ as __version__

@@ -25,7 +25,7 @@ import numpy as np
 
 from shadingrig.render import gbuffer, render_tones
 from shadingrig.render._gbuffer import GBuffer
-from shadingrig.render._mesh import Mesh
+from shadingrig.rigs import Mesh
 from shadingrig.rigs import Rig
 
 from ._fit import KeySpec

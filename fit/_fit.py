@@ -32,7 +32,7 @@ from jaxtyping import Float, Int
 
 from shadingrig.render._camera import Camera
 from shadingrig.render._gbuffer import GBuffer, gbuffer
-from shadingrig.render._mesh import Mesh
+from shadingrig.rigs import Mesh
 from shadingrig.render._model import EditParams, as_params, edit_pushes
 from shadingrig.rigs import Edit, Key, Rig, Toon, rig_params
 from shadingrig.rigs._errors import ShadingRigError

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from shadingrig.render._gbuffer import GBuffer
-from shadingrig.render._mesh import Mesh
+from shadingrig.rigs import Mesh
 from shadingrig.rigs import Rig, ShadingRigError, Toon
 
 from ._fit import FitOutcome, FitSettings, KeySpec, Progress

@@ -32,9 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from shadingrig import __version__
 from shadingrig.render import gbuffer, load_mesh, render_tones
-from shadingrig.rigs import Edit, Rig, ShadingRigError, check_output_folder, write_text_atomic
+from shadingrig.rigs import Edit, Rig, ShadingRigError, __version__, check_output_folder, write_text_atomic
 
 from ._between import between_keys, stability_rows
 from ._cards import Shot, card_record, describe_edits, locator_xy

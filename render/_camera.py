@@ -33,7 +33,7 @@ from jaxtyping import Float
 
 from ..rigs._errors import ShadingRigError
 from ..rigs._limits import COORD_MAX, IMAGE_PIXELS_MAX, IMAGE_SIDE_MAX
-from ._mesh import Mesh
+from ..rigs._mesh import Mesh
 
 Real = Union[float, int]
 Vec3 = Union[Sequence[Real], np.ndarray]

@@ -16,7 +16,7 @@ from jaxtyping import Bool, Float
 
 from ..rigs._errors import ShadingRigError
 from ._gbuffer import Hits
-from ._mesh import Mesh
+from ..rigs._mesh import Mesh
 
 try:
     from trimesh.ray.ray_pyembree import RayMeshIntersector

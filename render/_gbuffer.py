@@ -36,7 +36,7 @@ from jaxtyping import Bool, Float, Int
 from ..rigs._errors import ShadingRigError
 from ..rigs._lights import normalize_light
 from ._camera import Camera
-from ._mesh import Mesh
+from ..rigs._mesh import Mesh
 
 BACKENDS: dict[str, str] = {"mitsuba": "._mitsuba", "embree": "._embree"}
 """Backend name → module (imported on first use) with ``trace`` and ``occluded``."""

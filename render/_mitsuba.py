@@ -26,7 +26,7 @@ import numpy as np
 from jaxtyping import Bool, Float
 
 from ._gbuffer import Hits
-from ._mesh import Mesh
+from ..rigs._mesh import Mesh
 
 VECTOR_VARIANT = "llvm_ad_rgb"
 SCALAR_VARIANT = "scalar_rgb"

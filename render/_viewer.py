@@ -45,7 +45,7 @@ from ..rigs import Rig, ShadingRigError
 from ..rigs._atomic import check_output_file, write_text_atomic
 from ..rigs._lights import FORWARD_AXES, UP_AXES
 from ._camera import Camera
-from ._mesh import Mesh, load_mesh
+from ..rigs._mesh import Mesh, load_mesh
 
 if TYPE_CHECKING:  # pragma: no cover
     from shadingrig.fit._job import Job

@@ -1,6 +1,6 @@
 """The rig data model, its versioned JSON schema, key interpolation and exporters.
 
-No JAX is needed to load, save or evaluate a rig's keys.
+No JAX is needed to load, save or evaluate a rig's keys, to load its mesh, or to export it.
 """
 
 from ._atomic import check_output_file as check_output_file, check_output_folder as check_output_folder
@@ -14,6 +14,7 @@ from ._interp import (
     rig_params as rig_params,
     self_weights as self_weights,
 )
+from ._mesh import MESH_FORMATS as MESH_FORMATS, Mesh as Mesh, load_mesh as load_mesh, mesh_from_arrays as mesh_from_arrays
 from ._lights import light_from_angles as light_from_angles, normalize_light as normalize_light
 from ._rig import (
     KEY_DEFAULTS as KEY_DEFAULTS,
@@ -25,4 +26,5 @@ from ._rig import (
     Toon as Toon,
     file_sha256 as file_sha256,
 )
+from ._version import __version__ as __version__
 from ._schema import rig_schema as rig_schema, validate_rig as validate_rig

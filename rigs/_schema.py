@@ -22,6 +22,7 @@ from ._blend import blend_plan
 from ._errors import RigError, ShadingRigError
 from ._lights import normalize_light
 from ._limits import EDITS_MAX, KEYS_MAX, NAME_MAX
+from ._version import __version__
 from ._rig import FORMAT, KEY_DEFAULTS, SUPPORTED_VERSIONS, Edit, Key, Rig, Toon, _unit3, _vec3
 
 RANGES: dict[str, str] = {
@@ -103,7 +104,7 @@ def check_header(data: Any, source: str) -> None:
         raise RigError(
             source,
             [
-                f"unknown rig version {version!r}: this shadingrig ({_pkg_version()}) reads version "
+                f"unknown rig version {version!r}: this shadingrig ({__version__}) reads version "
                 + ", ".join(str(v) for v in SUPPORTED_VERSIONS)
                 + "; upgrade shadingrig to read it"
             ],
@@ -122,15 +123,6 @@ def check_counts(data: Mapping[str, Any], source: str) -> None:
         keys = e.get("keys") if isinstance(e, Mapping) else None
         if isinstance(keys, list) and len(keys) > KEYS_MAX:
             raise RigError(source, [f"edits[{i}].keys: {len(keys)} keys, more than the {KEYS_MAX} an edit may hold"])
-
-
-def _pkg_version() -> str:
-    try:
-        from shadingrig import __version__
-
-        return __version__
-    except Exception:  # pragma: no cover - only without the top package
-        return "?"
 
 
 def schema_problems(data: Mapping[str, Any]) -> list[str]:

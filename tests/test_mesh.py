@@ -10,7 +10,7 @@ import pytest
 import trimesh
 
 from shadingrig.render import Mesh, load_mesh, mesh_from_arrays
-from shadingrig.render._mesh import angle_weighted_normals, merge_by_position
+from shadingrig.rigs._mesh import angle_weighted_normals, merge_by_position
 from shadingrig.rigs._errors import ShadingRigError
 
 

@@ -135,7 +135,7 @@ def _load_mesh_arrays(rig: Rig, mesh: Any):
     if mesh is None:
         if not rig.mesh_path:
             return None
-        from shadingrig.render._mesh import load_mesh  # lazy: the only upward import, for the model's normals
+        from .._mesh import load_mesh
 
         mesh = load_mesh(rig.mesh_path)
     return mesh.vertices, mesh.faces, mesh.normals

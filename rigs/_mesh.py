@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 from jaxtyping import Float, Int
 
-from ..rigs._errors import ShadingRigError, why_not_a_file
+from ._errors import ShadingRigError, why_not_a_file
+from ._rig import file_sha256
 
 MESH_FORMATS: tuple[str, ...] = ("obj", "ply", "stl", "glb", "gltf")
 """File extensions :func:`load_mesh` reads (through trimesh)."""
@@ -173,14 +174,6 @@ def angle_weighted_normals(
     ok = length[:, 0] > 1e-12
     per_pos = np.where(ok[:, None], acc / np.where(ok, length[:, 0], 1.0)[:, None], fallback)
     return per_pos[label]
-
-
-def _file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _build(
@@ -344,7 +337,7 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
             f"{name}: unknown mesh format {p.suffix or '(no extension)'!r}; "
             f"use one of {', '.join('.' + e for e in MESH_FORMATS)}"
         )
-    sha = _file_sha256(p)
+    sha = file_sha256(p)
     import trimesh
 
     try:
