@@ -22,6 +22,7 @@ import numpy as np
 
 from ._atomic import write_text_atomic
 from ._lights import UP_AXES
+from ._parameters import KEY_DEFAULTS as KEY_DEFAULTS, KEY_PARAMS as KEY_PARAMS
 
 FORMAT = "shadingrig.rig"
 VERSION = 2
@@ -43,32 +44,6 @@ INTERPOLATIONS: tuple[str, ...] = ("linear", "spherical-gaussian")
 Vec3 = tuple[float, float, float]
 Projection = Literal["pivot", "light"]
 Drive = Literal["light", "frame"]
-
-KEY_PARAMS: tuple[str, ...] = (
-    "position",
-    "gain",
-    "size",
-    "rotation",
-    "bend",
-    "bulge",
-    "anisotropy",
-    "sharpness",
-    "radius",
-    "normal_smoothing",
-)
-"""The per-key parameters of an edit, in file order (MODEL.md's table without ``pivot``)."""
-
-KEY_DEFAULTS: dict[str, float] = {
-    "gain": 1.0,
-    "size": 0.1,
-    "rotation": 0.0,
-    "bend": 0.0,
-    "bulge": 0.0,
-    "anisotropy": 0.0,
-    "sharpness": 0.0,
-    "normal_smoothing": 0.5,
-}
-"""MODEL.md's defaults; ``radius`` defaults to the mesh's bounding-box diagonal."""
 
 
 def _vec3(v: Any) -> Vec3:
