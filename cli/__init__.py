@@ -5,4 +5,4 @@ exporters), ``shadingrig.render`` (meshes, cameras, G-buffers and the model of
 MODEL.md in JAX) and ``shadingrig.fit`` (paintovers in, a rig out).
 """
 
-from .rigs._version import __version__ as __version__
+from .rigs import __version__ as __version__
