@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 from jaxtyping import Bool, Float, Int, UInt8
 
-from ..rigs._atomic import write_bytes_atomic, write_text_atomic
+from ..rigs import json_value, write_bytes_atomic, write_text_atomic
 from ._cards import CARD_CSS, EditCard, card_image, card_stem, cards_html
 from ._targets import png_bytes
 
@@ -603,23 +603,7 @@ def _fmt(v: Any, digits: str = ".4g") -> str:
     if isinstance(v, (float, np.floating)):
         return "nan" if not math.isfinite(float(v)) else format(float(v), digits)
     if isinstance(v, (Mapping, list, tuple, np.ndarray)):
-        return json.dumps(_plain(v))
-    return str(v)
-
-
-def _plain(v: Any) -> Any:
-    if isinstance(v, Mapping):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _plain(v.tolist())
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return str(v)
-    if isinstance(v, (str, int, float, bool)) or v is None:
-        return v
+        return json.dumps(json_value(v, non_finite="text", other="text"))  # a cell shows "nan", never fails
     return str(v)
 
 

@@ -28,4 +28,6 @@ from ._rig import (
     file_sha256 as file_sha256,
 )
 from ._version import __version__ as __version__
-from ._schema import rig_schema as rig_schema, validate_rig as validate_rig
+from ._jsonfile import json_value as json_value
+from ._schema import rig_schema as rig_schema, toon_from_dict as toon_from_dict, toon_problems as toon_problems
+from ._schema import validate_rig as validate_rig

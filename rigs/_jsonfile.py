@@ -1,11 +1,16 @@
-"""Reading a JSON file a user gives (rig, job, manifest): every way it can fail is one line naming the file."""
+"""JSON files: reading one a user gives (rig, job, manifest), every way it can fail one line naming the file;
+and the plain values (``json_value``) that writing one needs."""
 
 from __future__ import annotations
 
 import json
+import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+import numpy as np
 
 from ._errors import ShadingRigError, why_not_a_file
 
@@ -44,3 +49,40 @@ def parse_json(text: str, source: str) -> Any:
 def read_json(path: str | os.PathLike[str], what: str, max_bytes: int | None = None) -> Any:
     """``read_json_text`` then ``parse_json``."""
     return parse_json(read_json_text(path, what, max_bytes), str(path))
+
+
+def json_value(
+    obj: Any,
+    *,
+    non_finite: Literal["null", "text", "keep"] = "null",
+    other: Literal["keep", "text"] = "keep",
+) -> Any:
+    """A JSON-ready deep copy of ``obj``: mappings to dicts with text keys, tuples, lists and NumPy arrays to
+    lists, NumPy scalars to Python numbers, paths to POSIX text.
+
+    **Arguments:**
+
+    - ``non_finite``: what a NaN or ±inf float becomes, since JSON has no such number: ``"null"``
+      (``None``: a rig's ``fit`` record), ``"text"`` (``"nan"``, ``"inf"``: a report's cell) or ``"keep"``
+      (left for the writer's ``allow_nan=False`` to refuse: a job file).
+    - ``other``: what any other object becomes: ``"keep"`` (left as it is) or ``"text"`` (``str(obj)``).
+    """
+
+    def plain(v: Any) -> Any:
+        if isinstance(v, Mapping):
+            return {str(k): plain(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [plain(x) for x in v]
+        if isinstance(v, np.ndarray):
+            return plain(v.tolist())
+        if isinstance(v, np.generic):
+            return plain(v.item())
+        if isinstance(v, Path):
+            return v.as_posix()
+        if isinstance(v, float) and not math.isfinite(v) and non_finite != "keep":
+            return None if non_finite == "null" else str(v)
+        if other == "text" and not (v is None or isinstance(v, (str, int, float, bool))):
+            return str(v)
+        return v
+
+    return plain(obj)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -21,6 +20,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ._atomic import write_text_atomic
+from ._jsonfile import json_value, read_json
 from ._lights import UP_AXES
 from ._parameters import KEY_DEFAULTS as KEY_DEFAULTS, KEY_PARAMS as KEY_PARAMS
 
@@ -232,7 +232,7 @@ class Rig:
             }
         )
         if self.fit is not None:
-            d["fit"] = _plain(self.fit)
+            d["fit"] = json_value(self.fit)  # NaN and inf (JSON has none) become null
         return d
 
     def dumps(self, base_dir: str | os.PathLike[str] | None = None) -> str:
@@ -283,27 +283,11 @@ class Rig:
     @staticmethod
     def load(path: str | os.PathLike[str], *, bounds: Any = None) -> "Rig":
         """Read and validate a rig file (``.json``); the mesh path is made absolute."""
-        from ._jsonfile import read_json
         from ._limits import RIG_FILE_MAX
 
         path = Path(path)
         data = read_json(path, "rig", RIG_FILE_MAX)
         return Rig.from_dict(data, base_dir=path.parent.resolve(), bounds=bounds, source=str(path))
-
-
-def _plain(obj: Any) -> Any:
-    """A JSON-ready deep copy (tuples to lists, NumPy scalars to Python)."""
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from functools import lru_cache
 from importlib.resources import files
 from typing import Any
@@ -67,14 +67,15 @@ def json_path(parts: Any) -> str:
     return out or "(top level)"
 
 
-def _schema_message(err: jsonschema.ValidationError) -> str:
-    path = json_path(err.absolute_path)
-    name = next((p for p in reversed(list(err.absolute_path)) if isinstance(p, str)), "")
-    if name == "sharpness" and "interpolation" in err.absolute_path:
+def _schema_message(err: jsonschema.ValidationError, prefix: Sequence[Any] = ()) -> str:
+    parts = [*prefix, *err.absolute_path]  # prefix: where a checked block sits in its file (["toon"])
+    path = json_path(parts)
+    name = next((p for p in reversed(parts) if isinstance(p, str)), "")
+    if name == "sharpness" and "interpolation" in parts:
         name = "sharpness_kappa"
     if err.validator in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum"):
         rng = RANGES.get(name)
-        if rng is None and "color" in json_path(err.absolute_path):
+        if rng is None and "color" in path:
             rng = "[0, 1]"
         if rng is not None:
             return f"{path} must be in {rng}, got {err.instance!r}"
@@ -127,15 +128,77 @@ def check_counts(data: Mapping[str, Any], source: str) -> None:
 
 def schema_problems(data: Mapping[str, Any]) -> list[str]:
     """Every JSON Schema violation of ``data``, as ``"<json path> <what is wrong>"``."""
-    validator = jsonschema.Draft202012Validator(rig_schema())
+    return _problems(jsonschema.Draft202012Validator(rig_schema()), data, ())
+
+
+@lru_cache(maxsize=1)
+def _toon_validator() -> jsonschema.Draft202012Validator:
+    """A validator of the rig schema's ``toon`` block alone (its ``$ref``s resolve against the schema's ``$defs``)."""
+    root = rig_schema()
+    return jsonschema.Draft202012Validator({"$defs": root["$defs"], **root["properties"]["toon"]})
+
+
+def _problems(validator: jsonschema.Draft202012Validator, data: Any, prefix: Sequence[Any]) -> list[str]:
     errors = sorted(validator.iter_errors(data), key=lambda e: [str(p) for p in e.absolute_path])
     out: list[str] = []
     for err in errors:
         # A oneOf over light reports its branches; report the light once.
-        msg = _schema_message(err)
+        msg = _schema_message(err, prefix)
         if msg not in out:
             out.append(msg)
     return out
+
+
+def toon_from_dict(mapping: Mapping[str, Any], *, source: str = "", where: str = "toon", check: bool = True) -> Toon:
+    """The ``Toon`` of a rig file's (or a job file's) ``"toon"`` block; a field it omits (or a colour that is
+    ``null``) takes ``Toon``'s default.
+
+    **Arguments:**
+
+    - ``mapping``: the block, as parsed JSON (field names as in the rig schema).
+    - ``source``: the file, for error messages.
+    - ``where``: the block's JSON path in that file, for error messages (``"toon"``).
+    - ``check``: check the block first against the rig schema's ``toon`` and MODEL.md
+      (:func:`toon_problems`), raising ``RigError`` with every problem as the rig schema words it
+      (``"toon.shade_intensity must be in [0, 1], got 2"``). Pass ``False`` where the whole file has
+      been checked already.
+    """
+    if check:
+        prefix = [where] if where else []
+        problems = _problems(_toon_validator(), mapping, prefix) + _finite_problems(mapping, prefix)
+        if problems:
+            raise RigError(source, problems)
+    dflt = Toon()
+
+    def optional(name: str) -> float | None:
+        return None if mapping.get(name) is None else float(mapping[name])
+
+    def colour(name: str, default: tuple[float, float, float]) -> tuple[float, float, float]:
+        return default if mapping.get(name) is None else _vec3(mapping[name])
+
+    toon = Toon(
+        shadow_threshold=float(mapping.get("shadow_threshold", dflt.shadow_threshold)),
+        highlight_threshold=optional("highlight_threshold"),
+        outline_threshold=optional("outline_threshold"),
+        cast_shadows=bool(mapping.get("cast_shadows", dflt.cast_shadows)),
+        base_color=colour("base_color", dflt.base_color),
+        shade_intensity=float(mapping.get("shade_intensity", dflt.shade_intensity)),
+        highlight_intensity=float(mapping.get("highlight_intensity", dflt.highlight_intensity)),
+        outline_color=colour("outline_color", dflt.outline_color),
+    )
+    if check and (problems := toon_problems(toon, where)):
+        raise RigError(source, problems)
+    return toon
+
+
+def toon_problems(toon: Toon, where: str = "toon") -> list[str]:
+    """MODEL.md's invalid toon that a schema cannot express: ``highlight_threshold ≤ shadow_threshold``."""
+    if toon.highlight_threshold is None or toon.highlight_threshold > toon.shadow_threshold:
+        return []
+    return [
+        f"{where}.highlight_threshold ({toon.highlight_threshold}) must be greater than "
+        f"{where}.shadow_threshold ({toon.shadow_threshold}), or null to turn highlights off"
+    ]
 
 
 def _finite_problems(data: Any, parts: list[Any]) -> list[str]:
@@ -206,18 +269,7 @@ def parse_rig(
     diag = float(np.linalg.norm(b[1] - b[0])) if b is not None else None
     pivot = _vec3(data["pivot"]) if "pivot" in data else _vec3(0.5 * (b[0] + b[1]))  # type: ignore[index]
 
-    t = data.get("toon", {})
-    dflt = Toon()
-    toon = Toon(
-        shadow_threshold=float(t.get("shadow_threshold", dflt.shadow_threshold)),
-        highlight_threshold=None if t.get("highlight_threshold") is None else float(t["highlight_threshold"]),
-        outline_threshold=None if t.get("outline_threshold") is None else float(t["outline_threshold"]),
-        cast_shadows=bool(t.get("cast_shadows", dflt.cast_shadows)),
-        base_color=_vec3(t.get("base_color", dflt.base_color)),
-        shade_intensity=float(t.get("shade_intensity", dflt.shade_intensity)),
-        highlight_intensity=float(t.get("highlight_intensity", dflt.highlight_intensity)),
-        outline_color=_vec3(t.get("outline_color", dflt.outline_color)),
-    )
+    toon = toon_from_dict(data.get("toon", {}), check=False)  # the schema above has checked it
     interp = data.get("interpolation", {})
     drive = data.get("drive", "light")
 
@@ -293,13 +345,7 @@ def model_problems(rig: Rig, diagonal: float | None = None) -> list[str]:
     - two edits with one name;
     - for the linear blend, key lights of one edit more than 150° from their mean direction.
     """
-    out: list[str] = []
-    t = rig.toon
-    if t.highlight_threshold is not None and t.highlight_threshold <= t.shadow_threshold:
-        out.append(
-            f"toon.highlight_threshold ({t.highlight_threshold}) must be greater than "
-            f"toon.shadow_threshold ({t.shadow_threshold}), or null to turn highlights off"
-        )
+    out: list[str] = toon_problems(rig.toon)
     seen: dict[str, int] = {}
     for i, e in enumerate(rig.edits):
         if e.name in seen:

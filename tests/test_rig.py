@@ -26,12 +26,14 @@ from shadingrig.rigs import (
     Toon,
     edit_at_frame,
     edit_at_light,
+    json_value,
     kappa_for_keys,
     key_weights,
     light_from_angles,
     rig_params,
     rig_schema,
     self_weights,
+    toon_from_dict,
 )
 
 SUZANNE = example_path("meshes/suzanne.obj")
@@ -521,6 +523,36 @@ def test_fit_object_kept_as_it_is(tmp_path):
     # fit is free-form: its contents are not validated (NaN-like text, unknown keys and all)
     Rig.from_dict(_data(fit={"anything": {"size": 0, "gain": 99}}))
     assert _problems(_data(fit=[1, 2]))[0].startswith("fit: [1, 2] is not of type 'object'")
+
+
+def test_fit_record_with_numpy_values_and_non_finite_numbers_is_saved_as_plain_json(tmp_path):
+    rig = _full_rig().replace(fit={"iou": np.float32(0.5), "lights": np.eye(2), "pair": (1, 2), "bad": float("nan")})
+    out = json.loads(rig.save(tmp_path / "rig.json").read_text(encoding="utf-8"))
+    assert out["fit"] == {"iou": 0.5, "lights": [[1.0, 0.0], [0.0, 1.0]], "pair": [1, 2], "bad": None}
+
+
+def test_json_value_says_what_non_finite_numbers_and_other_objects_become():
+    v = {1: (np.int64(3), np.array([np.inf])), "p": Path("a/b.png")}
+    assert json_value(v) == {"1": [3, [None]], "p": "a/b.png"}
+    assert json_value(v, non_finite="text") == {"1": [3, ["inf"]], "p": "a/b.png"}
+    kept = json_value([float("nan")], non_finite="keep")[0]
+    assert math.isnan(kept)
+    thing = object()
+    assert json_value([thing])[0] is thing and json_value([thing], other="text") == [str(thing)]
+
+
+def test_toon_from_dict_fills_defaults_and_reports_as_the_rig_schema_does():
+    assert toon_from_dict({}) == Toon()
+    assert toon_from_dict({"highlight_threshold": 0.7}) == Toon(highlight_threshold=0.7)
+    with pytest.raises(RigError) as e:
+        toon_from_dict({"shade_intensity": 2, "outline_color": [0, 0, 3]}, source="job.json")
+    assert str(e.value) == ("job.json: 2 problems: toon.outline_color[2] must be in [0, 1], got 3; "
+                            "toon.shade_intensity must be in [0, 1], got 2")
+    with pytest.raises(RigError, match=r"^job.json: toon.highlight_threshold \(0.1\) must be greater than toon.shadow"):
+        toon_from_dict({"shadow_threshold": 0.2, "highlight_threshold": 0.1}, source="job.json")
+    # unchecked (a file already checked whole), it only builds
+    assert toon_from_dict({"shadow_threshold": 0.2, "highlight_threshold": 0.1}, check=False).highlight_threshold == 0.1
+    assert toon_from_dict({"base_color": None}, check=False) == Toon()
 
 
 def test_immutable():
