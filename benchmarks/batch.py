@@ -127,7 +127,7 @@ def main() -> int:
 
     tmp = Path(tempfile.mkdtemp(prefix="shadingrig-bench-batch-"))
     os.environ.setdefault("SHADINGRIG_JAX_CACHE", str(tmp / "jax-cache"))
-    from shadingrig.fit._batch import _dask_client, run_batch
+    from shadingrig.batch import dask_client, run_batch
 
     manifest = make_jobs(tmp / "jobs", n, args.size)
     first = tmp / "jobs" / "first-half.jsonl"
@@ -159,7 +159,7 @@ def main() -> int:
     if not args.no_dask:
         w = max(counts)
         t0 = time.perf_counter()
-        with _dask_client(None, "local", w, 1) as client:
+        with dask_client(None, "local", w, 1) as client:
             start = time.perf_counter() - t0
             print(f"  dask LocalCluster start: {start:.2f} s", flush=True)
             d = timed("dask LocalCluster", lambda: run_batch(manifest, out, client=client, force=True), n, w)

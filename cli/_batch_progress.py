@@ -7,7 +7,39 @@ import sys
 from collections.abc import Iterator, Mapping
 from typing import Any
 
-from shadingrig.fit._batch import BatchProgress, format_table, job_row_text
+from shadingrig.batch import BatchProgress, BatchSummary, JobRow
+
+
+def job_row_text(row: JobRow | Mapping[str, Any]) -> tuple[str, str, str, str, str]:
+    """A summary row as the table's cells: name, status, IoU per key, time, error."""
+    status = row["status"]
+    if status == "skipped":
+        status = f"skipped ({row.get('previous_status', 'ok')})"
+    iou = "  ".join(f"{k} {v:.3f}" for k, v in (row.get("iou") or {}).items()) or "-"
+    secs = f"{float(row.get('seconds') or 0):.1f} s"
+    if row.get("attempts", 1) > 1:
+        secs += f" ({row['attempts']} tries)"
+    return row["name"], status, iou, secs, row.get("error") or ""
+
+
+def format_table(summary: BatchSummary | Mapping[str, Any], width: int = 100) -> str:
+    """The batch summary as a plain-text table, one row per job, and a totals line."""
+    head = ("job", "status", "IoU per key", "time", "error")
+    rows = [job_row_text(r) for r in summary["jobs"]]
+    widths = [max(len(head[i]), *(len(r[i]) for r in rows)) if rows else len(head[i]) for i in range(4)]
+    lines = []
+    for cells in (head, *rows):
+        text = "  ".join(c.ljust(widths[i]) for i, c in enumerate(cells[:4]))
+        err = cells[4]
+        room = max(20, width - len(text) - 2)
+        if len(err) > room:
+            err = err[: room - 1] + "…"
+        lines.append((text + "  " + err).rstrip())
+    c = summary["counts"]
+    lines.append(f"{summary['total']} job{'s' if summary['total'] != 1 else ''}: {c['ok']} ok, {c['low_iou']} below min IoU, {c['failed']} failed, "
+                 f"{c['skipped']} skipped; {summary['fits']} fitted in {summary['seconds']:.1f} s "
+                 f"({summary['executor']}) → {summary['out']}/summary.json")
+    return "\n".join(lines)
 
 
 @contextlib.contextmanager
@@ -74,7 +106,7 @@ def batch_progress(quiet: bool = False, stream=None) -> Iterator[BatchProgress |
         yield rich_cb
 
 
-def print_table(summary: Mapping[str, Any], stream=None) -> None:
+def print_table(summary: BatchSummary | Mapping[str, Any], stream=None) -> None:
     """The summary table, one row per job: a rich table on a terminal, plain text elsewhere."""
     stream = stream or sys.stdout
     if not stream.isatty():

@@ -384,7 +384,7 @@ def batch_cmd(
     A rerun skips the jobs whose DIR/<job>/done.json matches their inputs (job file, overrides, mesh, targets, version) and fits the rest. See docs/batch.md.
     """
     from shadingrig._batch_progress import batch_progress, print_table
-    from shadingrig.fit._batch import run_batch
+    from shadingrig.batch import run_batch
 
     try:
         with batch_progress(quiet or as_json) as progress:
@@ -408,11 +408,11 @@ def dask_worker_cmd(
 ) -> None:
     """Start Dask workers for `batch --scheduler`: one thread each, limited before JAX loads.
 
-    Runs `dask worker SCHEDULER --nworkers <cores> --nthreads 1 --preload shadingrig.fit._dask_preload` with OMP_NUM_THREADS=1 and XLA_FLAGS set; other options are passed on to `dask worker` (e.g. --nworkers 4).
+    Runs `dask worker SCHEDULER --nworkers <cores> --nthreads 1 --preload shadingrig.batch.dask_preload` with OMP_NUM_THREADS=1 and XLA_FLAGS set; other options are passed on to `dask worker` (e.g. --nworkers 4).
     """
     import importlib.util
 
-    from shadingrig.fit._worker import dask_worker_argv, worker_env
+    from shadingrig.batch import dask_worker_argv, worker_env
 
     if importlib.util.find_spec("distributed") is None:
         raise _fail("dask-worker needs dask.distributed: pip install 'shadingrig[dask]'")

@@ -2,23 +2,18 @@
 
 ``run_job`` fits a job file end to end; ``fit_rig`` is the library entry
 below it; ``load_job``, ``read_target``, ``write_paintover``, ``key_metrics``,
-``leave_one_key_out`` and ``write_report`` are its stages.
+``leave_one_key_out`` and ``write_report`` are its stages;
+``enable_compilation_cache`` turns on JAX's persistent cache, and
+``loo_prefix`` / ``loo_progress_line`` word the progress events of the
+leave-one-key-out refits. Batches of jobs are ``shadingrig.batch``.
 """
 
 from ._fit import FitOutcome as FitOutcome, FitSettings as FitSettings, KeySpec as KeySpec, Painting as Painting, fit_rig as fit_rig
 from ._job import FitOptions as FitOptions, Job as Job, Keyframe as Keyframe, load_job as load_job, write_job as write_job
-from ._loo import leave_one_key_out as leave_one_key_out
+from ._loo import leave_one_key_out as leave_one_key_out, loo_prefix as loo_prefix, loo_progress_line as loo_progress_line
 from ._metrics import boundary_error as boundary_error, key_metrics as key_metrics, pixel_accuracy as pixel_accuracy, shadow_iou as shadow_iou
 from ._paintover import write_paintover as write_paintover
 from ._report import KeyReport as KeyReport, write_report as write_report
 from ._run import run_job as run_job
 from ._solve import enable_compilation_cache as enable_compilation_cache
 from ._targets import check_target as check_target, read_target as read_target
-from ._batch import (
-    BatchEntry as BatchEntry,
-    ManifestError as ManifestError,
-    input_hash as input_hash,
-    read_manifest as read_manifest,
-    run_batch as run_batch,
-    run_batch_job as run_batch_job,
-)

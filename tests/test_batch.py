@@ -20,12 +20,23 @@ import pytest
 from PIL import Image, ImageDraw
 from typer.testing import CliRunner
 
+from shadingrig._batch_progress import format_table
 from shadingrig._cli import app
-from shadingrig.fit._batch import ManifestError, format_table, read_manifest, run_batch
+from shadingrig.batch import (
+    DASK_PRELOAD,
+    XLA_THREAD_FLAGS,
+    JobRow,
+    ManifestError,
+    dask_worker_argv,
+    read_manifest,
+    run_batch,
+    threads_limited,
+    worker_env,
+)
+from shadingrig.fit import write_paintover
 from shadingrig.fit._job import job_from_dict
-from shadingrig.fit._paintover import write_paintover
-from shadingrig.fit._worker import XLA_THREAD_FLAGS, dask_worker_argv, threads_limited, worker_env
 from shadingrig.rigs import Rig, ShadingRigError
+from shadingrig.rigs._errors import ProblemsError
 
 pytestmark = pytest.mark.xdist_group("batch")  # module fixtures: one worker runs this file
 
@@ -113,6 +124,9 @@ def _check_main_batch(out: Path, summary: dict) -> None:
     assert not (out / "bad_target" / "rig.json").exists() and not (out / "bad_target" / "done.json").exists()
     assert "failed:" in (out / "bad_target" / "log.txt").read_text()
     assert not list(out.glob(".*.partial-*")) and not list(out.glob(".*.old-*"))
+    fields = list(JobRow.__annotations__)
+    for row in summary["jobs"]:
+        assert [k for k in fields if k in row] == list(row), row  # a JobRow's keys, in the order it declares them
     on_disk = json.loads((out / "summary.json").read_text())
     assert on_disk["counts"] == summary["counts"] == {"ok": 3, "low_iou": 0, "failed": 1, "skipped": 0}
 
@@ -150,6 +164,7 @@ def test_manifest_problems_all_at_once(tmp_path):
     m.write_text('"a.json"\n"a.json"\n{"job": "x.json", "overide": {}}\n{"job": "y.json", "name": "../up"}\nnot json\n3\n')
     with pytest.raises(ManifestError) as e:
         read_manifest(m)
+    assert isinstance(e.value, ProblemsError) and e.value.source == str(m)  # the house's one many-problems error
     msg = str(e.value)
     assert len(e.value.problems) == 5, e.value.problems
     for frag in ("line 2: name 'a' is already the name of line 1", "unknown key 'overide'", "'../up' cannot name a folder",
@@ -195,7 +210,7 @@ def test_worker_env_and_dask_worker_command():
     argv = dask_worker_argv("tcp://127.0.0.1:8786", [])
     assert argv[:4] == [sys.executable, "-m", "distributed.cli.dask_worker", "tcp://127.0.0.1:8786"]
     assert argv[argv.index("--nthreads") + 1] == "1" and "--nworkers" in argv
-    assert argv[argv.index("--preload") + 1] == "shadingrig.fit._dask_preload"
+    assert argv[argv.index("--preload") + 1] == DASK_PRELOAD == "shadingrig.batch.dask_preload"  # the name docs/batch.md gives
     mine = dask_worker_argv("tcp://h:1", ["--nworkers", "3", "--nthreads=2"])
     assert mine.count("--nworkers") == 1 and "--nthreads" not in mine and mine[-3:] == ["--nworkers", "3", "--nthreads=2"]
 

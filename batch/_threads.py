@@ -1,4 +1,4 @@
-"""Worker processes of ``shadingrig batch``: thread limits, and the local pool's worker loop.
+"""Thread limits of the processes that fit batch jobs: one compute thread each (OpenMP, BLAS, XLA).
 
 A fit is one busy thread of XLA; several of them side by side only scale
 when each process keeps to one thread. The limits are environment variables
@@ -7,20 +7,10 @@ OpenBLAS read theirs when numpy loads; XLA reads ``XLA_FLAGS`` when JAX's
 CPU backend starts): :func:`worker_env` is the environment a worker process
 is started with, by the local pool, by ``shadingrig dask-worker`` and (via
 Dask's ``distributed.nanny.pre-spawn-environ``) by ``--dask local``.
-
-``python -m shadingrig.fit._worker`` is one long-lived worker of the local
-pool. It reads one JSON request per line on stdin (``{"id": ..., "spec":
-{...}}``; ``{"stop": true}`` or end of file ends it) and answers one JSON
-line per request on its original stdout (``{"id": ..., "result": {...}}``);
-whatever else is printed to stdout goes to stderr, which the pool sends to a
-log file. The process imports JAX once, so each problem shape compiles once
-per worker (and JAX's persistent compilation cache, ``SHADINGRIG_JAX_CACHE``,
-is shared by all of them).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from collections.abc import Mapping
@@ -87,58 +77,9 @@ def limit_threads_in_process() -> bool:
     return threads_limited()
 
 
-def dask_worker_argv(scheduler: str, extra: list[str] | tuple[str, ...] = ()) -> list[str]:
-    """The command ``shadingrig dask-worker SCHEDULER [EXTRA...]`` runs: ``dask worker`` with this Python.
-
-    One thread per worker process (``--nthreads 1``), one process per core
-    (``--nworkers``), and ``--preload shadingrig.fit._dask_preload``, unless
-    ``extra`` gives its own; ``extra`` is passed on to ``dask worker`` as is.
-    """
-    def given(opt: str) -> bool:
-        return any(a == opt or a.startswith(opt + "=") for a in extra)
-
+def default_workers() -> int:
+    """The cores this process may run on."""
     try:
-        cores = len(os.sched_getaffinity(0))
+        return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
-        cores = os.cpu_count() or 1
-    argv = [sys.executable, "-m", "distributed.cli.dask_worker", scheduler]
-    if not given("--nthreads"):
-        argv += ["--nthreads", "1"]
-    if not given("--nworkers"):
-        argv += ["--nworkers", str(max(1, cores))]
-    if "shadingrig.fit._dask_preload" not in extra:
-        argv += ["--preload", "shadingrig.fit._dask_preload"]
-    return argv + list(extra)
-
-
-def main() -> int:
-    """The worker loop (``python -m shadingrig.fit._worker``)."""
-    proto = os.fdopen(os.dup(1), "w", buffering=1, encoding="utf-8")
-    os.dup2(2, 1)  # stray prints, C libraries included, go to the log, not the protocol
-    sys.stdout = sys.stderr
-    limit_threads_in_process()
-
-    from ._batch import run_batch_job
-    from ._solve import enable_compilation_cache
-
-    enable_compilation_cache()
-
-    def send(msg: dict) -> None:
-        proto.write(json.dumps(msg) + "\n")
-        proto.flush()
-
-    send({"event": "ready", "pid": os.getpid()})
-    for line in sys.stdin:
-        line = line.strip()
-        if not line:
-            continue
-        msg = json.loads(line)
-        if msg.get("stop"):
-            break
-        result = run_batch_job(msg["spec"])
-        send({"id": msg["id"], "result": result})
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+        return max(1, os.cpu_count() or 1)
