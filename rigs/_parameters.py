@@ -54,9 +54,14 @@ class Parameter:
 
     @property
     def range_text(self) -> str:
-        """The range as interval text: ``(0, 1]``, ``[-4, 4]``, with the unit after it where there is one."""
+        """The range as the rig schema's messages and MODEL.md's table write it: ``(0, 1]``, ``[-4, 4]``.
+
+        The unit follows where a reader could take another: ``rotation``'s degrees (not radians) and
+        ``position``'s mesh units (a point: the range is per coordinate), ``[-1e6, 1e6] (degrees)``. Sizes
+        in π rad and radii read as MODEL.md's table has them, the interval alone (``radius``: ``(0, 1e6]``).
+        """
         text = f"{'(' if self.low_open else '['}{_num(self.low)}, {_num(self.high)}{')' if self.high_open else ']'}"
-        return f"{text} ({self.unit})" if self.unit and self.unit not in ("π rad",) else text
+        return f"{text} ({self.unit})" if self.unit == "degrees" or self.width > 1 else text
 
     @property
     def default_text(self) -> str:

@@ -66,17 +66,18 @@ class Key:
     (MODEL.md's table).
     """
 
+    # the parameters in the table's order (tests/test_parameters.py holds them to it), with its defaults
     light: Vec3
     position: Vec3
-    gain: float = 1.0
-    size: float = 0.1
-    rotation: float = 0.0
-    bend: float = 0.0
-    bulge: float = 0.0
-    anisotropy: float = 0.0
-    sharpness: float = 0.0
-    radius: float = 1.0
-    normal_smoothing: float = 0.5
+    gain: float = KEY_DEFAULTS["gain"]
+    size: float = KEY_DEFAULTS["size"]
+    rotation: float = KEY_DEFAULTS["rotation"]
+    bend: float = KEY_DEFAULTS["bend"]
+    bulge: float = KEY_DEFAULTS["bulge"]
+    anisotropy: float = KEY_DEFAULTS["anisotropy"]
+    sharpness: float = KEY_DEFAULTS["sharpness"]
+    radius: float = 1.0  # a file's default is the mesh's diagonal, which a Key alone does not know
+    normal_smoothing: float = KEY_DEFAULTS["normal_smoothing"]
     frame: float | None = None
 
     def replace(self, **changes: Any) -> "Key":

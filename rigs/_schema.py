@@ -22,26 +22,21 @@ from ._blend import blend_plan
 from ._errors import RigError, ShadingRigError
 from ._lights import normalize_light
 from ._limits import EDITS_MAX, KEYS_MAX, NAME_MAX
+from ._parameters import PARAMETER, PARAMETERS
 from ._version import __version__
 from ._rig import FORMAT, KEY_DEFAULTS, SUPPORTED_VERSIONS, Edit, Key, Rig, Toon, _unit3, _vec3
 
 RANGES: dict[str, str] = {
-    "gain": "[-4, 4]",
-    "size": "(0, 1]",
-    "bend": "[-1, 1]",
-    "bulge": "[-1, 1]",
-    "anisotropy": "[0, 0.98]",
-    "sharpness": "[0, 1]",
-    "radius": "(0, 1e6]",
-    "rotation": "[-1e6, 1e6] (degrees)",
+    **{p.name: p.range_text for p in PARAMETERS},  # a key's parameters: the one table
+    # what is not a key parameter, as rig.schema.json bounds it
     "frame": "[-1e7, 1e7]",
-    "position": "[-1e6, 1e6] (mesh units)",
-    "pivot": "[-1e6, 1e6] (mesh units)",
-    "normal_smoothing": "[0, 1]",
+    "pivot": PARAMETER["position"].range_text,  # a point, as a key's position is
     "shade_intensity": "[0, 1]",
     "highlight_intensity": "[0, 1]",
     "sharpness_kappa": "(0, 1e4]",
 }
+"""The range a ``minimum``/``maximum`` schema error names, by property (``sharpness_kappa``:
+``interpolation.sharpness``); colours (``[0, 1]``) are found by their path."""
 
 LOCATOR_EPS = 1e-4
 """``|p_e − p_o|`` must exceed this fraction of the bounding-box diagonal."""
