@@ -31,7 +31,7 @@ import numpy as np
 from jaxtyping import Bool, Float, Int, UInt8
 from scipy import ndimage
 
-from shadingrig.rigs import Rig
+from shadingrig.rigs import HIGHLIGHT, PARAMETER, PARAMETERS, Rig
 
 from ._init import disagreement_components
 from ._names import edit_tone, gain_sign, place_words, edit_direction
@@ -137,9 +137,9 @@ def without_edit(rig: Rig, index: int) -> Rig:
 
 
 def makes_highlight(views: Sequence[tuple[Int[np.ndarray, "H W"], Int[np.ndarray, "H W"]]]) -> bool:
-    """Whether most pixels an edit changes (over ``(without, with)`` pairs) become the highlight band (tone 2)."""
+    """Whether most pixels an edit changes (over ``(without, with)`` pairs) become the highlight band."""
     changed = sum(int(np.count_nonzero(a != b)) for a, b in views)
-    high = sum(int(np.count_nonzero((a != b) & (b == 2))) for a, b in views)
+    high = sum(int(np.count_nonzero((a != b) & (b == HIGHLIGHT))) for a, b in views)
     return changed > 0 and 2 * high > changed
 
 
@@ -234,18 +234,9 @@ table.params td{text-align:right;font-variant-numeric:tabular-nums}
 """
 """The cards' CSS, added to the page's."""
 
-PARAM_COLUMNS: dict[str, tuple[str, str]] = {
-    "gain": ("gain", "+.3f"),
-    "size": ("size (×π rad)", ".3f"),
-    "rotation": ("rotation (°)", ".1f"),
-    "bend": ("bend", ".3f"),
-    "bulge": ("bulge", ".3f"),
-    "anisotropy": ("anisotropy", ".3f"),
-    "sharpness": ("sharpness", ".3f"),
-    "radius": ("radius", ".3g"),
-    "normal_smoothing": ("normal smoothing", ".2f"),
-}
-"""The parameter columns of a card's table (MODEL.md's names), with their label and format; position comes first."""
+PARAM_COLUMNS: dict[str, tuple[str, str]] = {p.name: (p.heading, p.fmt) for p in PARAMETERS if p.width == 1}
+"""The scalar parameter columns of a card's table (the parameter table's order), with their heading and format;
+the key light and the position come first."""
 
 
 def card_stem(name: str) -> str:
@@ -278,11 +269,12 @@ def _serves_html(card: EditCard) -> str:
 
 def _params_table(card: EditCard) -> str:
     e = html.escape
-    head = "<th>key light</th><th>position</th>" + "".join(f"<th>{e(lab)}</th>" for lab, _ in PARAM_COLUMNS.values())
+    position = PARAMETER["position"]
+    head = f"<th>key light</th><th>{e(position.heading)}</th>" + "".join(f"<th>{e(lab)}</th>" for lab, _ in PARAM_COLUMNS.values())
     rows = []
     for k in card.keys:
         light = "[" + ", ".join(f"{float(c):.3f}" for c in k["light"]) + "]"  # type: ignore[union-attr]
-        pos = "(" + ", ".join(f"{float(c):.3f}" for c in k["position"]) + ")"  # type: ignore[union-attr]
+        pos = "(" + ", ".join(format(float(c), position.fmt) for c in k["position"]) + ")"  # type: ignore[union-attr]
         cells = "".join(f"<td>{e(format(float(k[p]), f))}</td>" for p, (_, f) in PARAM_COLUMNS.items())  # type: ignore[arg-type]
         rows.append(f"<tr><td>{e(light)}</td><td>{e(pos)}</td>{cells}</tr>")
     return f'<table class="params"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table>'

@@ -41,9 +41,8 @@ import numpy as np
 from jaxtyping import Bool, Float, Int
 from scipy import ndimage
 
+from shadingrig.rigs import HIGHLIGHT, KEY_DEFAULTS, KEY_PARAMS, LIT, SHADOW
 from shadingrig.rigs._lights import FORWARD_AXES, UP_AXES
-
-SHADOW, LIT, HIGHLIGHT = 0, 1, 2
 
 
 @dataclass(frozen=True)
@@ -159,18 +158,10 @@ def seed_edit(region: Region, pivot: np.ndarray, diagonal: float, up: str) -> di
     size = float(np.clip(q90 * math.sqrt(lam) / (0.8 * math.pi), 0.03, 0.9))
     gap = region.threshold - region.field if region.sign > 0 else region.field - region.threshold
     gain = region.sign * float(np.clip(np.percentile(gap, 90) + 0.25, 0.3, 3.5))
-    return {
-        "position": pe,
-        "gain": gain,
-        "size": size,
-        "rotation": rotation,
-        "bend": 0.0,
-        "bulge": 0.0,
-        "anisotropy": float(np.clip(1.0 - lam, 0.0, 0.9)),
-        "sharpness": 0.0,
-        "radius": float(diagonal),
-        "normal_smoothing": 0.5,
-    }
+    seeded = {"position": pe, "gain": gain, "size": size, "rotation": rotation,
+              "anisotropy": float(np.clip(1.0 - lam, 0.0, 0.9)), "radius": float(diagonal)}
+    # in the table's order; what the region does not measure (bend, bulge, sharpness, k_n) starts at its default
+    return {n: seeded[n] if n in seeded else KEY_DEFAULTS[n] for n in KEY_PARAMS}
 
 
 def seed_edits(

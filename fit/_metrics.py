@@ -36,6 +36,8 @@ import numpy as np
 from jaxtyping import Bool, Int
 from scipy.ndimage import distance_transform_edt
 
+from shadingrig.rigs import SHADOW
+
 
 def _cared(target: Int[np.ndarray, "H W"], care: Bool[np.ndarray, "H W"]) -> Bool[np.ndarray, "H W"]:
     target = np.asarray(target)
@@ -54,8 +56,8 @@ def shadow_iou(pred: Int[np.ndarray, "H W"], target: Int[np.ndarray, "H W"], car
     """IoU of the shadow regions (tone 0) over the cared-for pixels; 1 when both are empty."""
     _same_shape(pred, target)
     c = _cared(target, care)
-    a = (np.asarray(pred) == 0) & c
-    b = (np.asarray(target) == 0) & c
+    a = (np.asarray(pred) == SHADOW) & c
+    b = (np.asarray(target) == SHADOW) & c
     union = int((a | b).sum())
     return 1.0 if union == 0 else float((a & b).sum()) / union
 

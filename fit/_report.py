@@ -53,16 +53,16 @@ from typing import Any
 import numpy as np
 from jaxtyping import Bool, Float, Int, UInt8
 
-from ..rigs import json_value, write_bytes_atomic, write_text_atomic
+from ..rigs import HIGHLIGHT, LIT, OFF, OUTLINE, SHADOW, TONE_NAME, json_value, write_bytes_atomic, write_text_atomic
 from ._cards import CARD_CSS, EditCard, card_image, card_stem, cards_html
 from ._targets import png_bytes
 
 TONE_COLOURS: dict[int, tuple[int, int, int, int]] = {
-    -1: (0, 0, 0, 0),
-    0: (58, 63, 92, 255),
-    1: (214, 210, 196, 255),
-    2: (255, 255, 255, 255),
-    3: (0, 0, 0, 255),
+    OFF: (0, 0, 0, 0),
+    SHADOW: (58, 63, 92, 255),
+    LIT: (214, 210, 196, 255),
+    HIGHLIGHT: (255, 255, 255, 255),
+    OUTLINE: (0, 0, 0, 255),
 }
 """RGBA of each tone code in report images (−1 off the mesh, transparent)."""
 
@@ -231,11 +231,11 @@ def diff_rgba(
     c = enlarge(np.asarray(care, dtype=bool), scale) & m & (t >= 0)
     out = np.zeros(f.shape + (4,), dtype=np.uint8)
     _paint_uncared(out, m & ~c)
-    out[c & (f == t) & (t == 0)] = DIFF_COLOURS["agree_shadow"]
-    out[c & (f == t) & (t != 0)] = DIFF_COLOURS["agree_lit"]
+    out[c & (f == t) & (t == SHADOW)] = DIFF_COLOURS["agree_shadow"]
+    out[c & (f == t) & (t != SHADOW)] = DIFF_COLOURS["agree_lit"]
     out[c & (f != t)] = DIFF_COLOURS["lit_vs_highlight"]
-    out[c & (f == 0) & (t != 0)] = DIFF_COLOURS["fit_shadow_painted_lit"]
-    out[c & (f != 0) & (t == 0)] = DIFF_COLOURS["fit_lit_painted_shadow"]
+    out[c & (f == SHADOW) & (t != SHADOW)] = DIFF_COLOURS["fit_shadow_painted_lit"]
+    out[c & (f != SHADOW) & (t == SHADOW)] = DIFF_COLOURS["fit_lit_painted_shadow"]
     return out
 
 
@@ -421,8 +421,8 @@ def misfits(fitted: Int[np.ndarray, "H W"], target: Int[np.ndarray, "H W"], care
         ii, jj = np.nonzero(m)
         cx, cy = float(jj.mean()) + 0.5, float(ii.mean()) + 0.5
         radius = float(np.sqrt(np.max((jj + 0.5 - cx) ** 2 + (ii + 0.5 - cy) ** 2))) + 1.5
-        shadow_lit = int(np.count_nonzero(m & (f == 0) & (t != 0)))
-        lit_shadow = int(np.count_nonzero(m & (f != 0) & (t == 0)))
+        shadow_lit = int(np.count_nonzero(m & (f == SHADOW) & (t != SHADOW)))
+        lit_shadow = int(np.count_nonzero(m & (f != SHADOW) & (t == SHADOW)))
         other = area - shadow_lit - lit_shadow
         kind = max((shadow_lit, "fit_shadow_painted_lit"), (lit_shadow, "fit_lit_painted_shadow"), (other, "lit_vs_highlight"))[1]
         found.append(((cx, cy), radius, area, kind))
@@ -690,7 +690,7 @@ def _legend() -> str:
     def sw(c: tuple[int, int, int, int], label: str) -> str:
         return f'<span class="sw" style="background:rgb({c[0]},{c[1]},{c[2]})"></span>{e(label)}'
 
-    tones = sw(TONE_COLOURS[0], "shadow") + sw(TONE_COLOURS[1], "lit") + sw(TONE_COLOURS[2], "highlight") + sw(NOT_CARED_COLOURS[0], "not painted (hatched)")
+    tones = "".join(sw(TONE_COLOURS[c], TONE_NAME[c]) for c in (SHADOW, LIT, HIGHLIGHT)) + sw(NOT_CARED_COLOURS[0], "not painted (hatched)")
     diff = (
         sw(DIFF_COLOURS["agree_shadow"], "agree, shadow")
         + sw(DIFF_COLOURS["agree_lit"], "agree, lit")

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shadingrig.render import Camera, Mesh, gbuffer, load_mesh, render_tones
-from shadingrig.rigs import Edit, Key, Rig, Toon, kappa_for_keys
+from shadingrig.rigs import KEY_SCALARS, Edit, Key, Rig, Toon, kappa_for_keys
 
 from ._fit import KeySpec, Painting
 
@@ -103,8 +103,7 @@ def _random_edit(name: str, mesh: Mesh, gb, plain: np.ndarray, light: np.ndarray
         anisotropy=float(rng.uniform(0.0, 0.6)),
         sharpness=float(rng.uniform(0.0, 0.5)),
         radius=float(mesh.diagonal),
-        normal_smoothing=0.5,
-    )
+    )  # normal smoothing is not drawn: it starts at the table's default (0.5)
 
 
 def _perturb(k: Key, light: np.ndarray, diag: float, rng: np.random.Generator) -> Key:
@@ -337,8 +336,7 @@ def key_between(k0: Key, k1: Key, t: float, pivot, light=None) -> Key:
     v0, v1 = np.asarray(k0.position) - po, np.asarray(k1.position) - po
     r0, r1 = float(np.linalg.norm(v0)), float(np.linalg.norm(v1))
     pos = po + ((1.0 - t) * r0 + t * r1) * slerp(v0 / r0, v1 / r1, t)
-    lin = {n: (1.0 - t) * getattr(k0, n) + t * getattr(k1, n)
-           for n in ("gain", "size", "rotation", "bend", "bulge", "anisotropy", "sharpness", "radius", "normal_smoothing")}
+    lin = {n: (1.0 - t) * getattr(k0, n) + t * getattr(k1, n) for n in KEY_SCALARS}
     L = k0.light if light is None else tuple(float(x) for x in light)
     return k0.replace(light=tuple(float(x) for x in L), position=tuple(float(x) for x in pos), **{n: float(v) for n, v in lin.items()})
 

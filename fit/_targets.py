@@ -35,18 +35,21 @@ from pathlib import Path
 import numpy as np
 from jaxtyping import Bool, Float, Int, Int8, UInt8
 
-from ..rigs._atomic import write_bytes_atomic
-from ..rigs._errors import ShadingRigError, why_not_a_file
+from ..rigs import HIGHLIGHT, LIT, OFF, SHADOW, TONE_NAME, ShadingRigError, write_bytes_atomic
+from ..rigs._errors import why_not_a_file
 from ..rigs._limits import IMAGE_SIDE_MAX
 
-NOT_CARED = -1
-"""Label of a pixel the painting does not constrain."""
+NOT_CARED = OFF
+"""Label of a pixel the painting does not constrain (the tone code of a pixel off the mesh)."""
 
 Palette = Mapping[str, Sequence[float | int] | np.ndarray]
 """Tone name (``"shadow"``, ``"lit"``, ``"highlight"``) → painted colour ``(r, g, b)`` in [0, 1]."""
 
-TONE_NAMES: dict[int, tuple[str, ...]] = {2: ("shadow", "lit"), 3: ("shadow", "lit", "highlight")}
-"""Tone names for 2 and 3 tones, in label order (0, 1, 2)."""
+PAINTED_TONES: dict[int, tuple[int, ...]] = {2: (SHADOW, LIT), 3: (SHADOW, LIT, HIGHLIGHT)}
+"""The tone codes a painting of 2 or 3 tones holds, in label order."""
+
+TONE_NAMES: dict[int, tuple[str, ...]] = {n: tuple(TONE_NAME[c] for c in codes) for n, codes in PAINTED_TONES.items()}
+"""Their names (a job's palette's keys): ``("shadow", "lit")`` and ``("shadow", "lit", "highlight")``."""
 
 MULTIPLE_MAX = 8
 """The largest whole multiple of the camera's size a painting may have (it is area-downsampled); larger

@@ -23,6 +23,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from ..rigs import OFF, OUTLINE, band_tones
+
 K_W = 10.0
 """MODEL.md's warp constant ``k_w``."""
 
@@ -212,10 +214,6 @@ def field(
     return s + jnp.sum(edit_pushes(edits, p, n, light, up, forward, mask_softness), axis=0)
 
 
-SHADOW, LIT, HIGHLIGHT, OUTLINE, OFF = 0, 1, 2, 3, -1
-"""MODEL.md's tone codes."""
-
-
 def tones(
     s: Float[Array, "*batch"],
     shadow_threshold: float,
@@ -224,21 +222,14 @@ def tones(
     outline_threshold: float | None = None,
     mask: Bool[Array, "*batch"] | None = None,
 ) -> Int[Array, "*batch"]:
-    """Hard tones: 0 shadow (``S ≤ τ_s``), 2 highlight (``S > τ_h``), 1 lit,
+    """Hard tones: 0 shadow (``S ≤ τ_s``), 2 highlight (``S > τ_h``), 1 lit (``rigs.band_tones``),
     3 outline (``n · v < τ_o``, whatever the tone), −1 off the mesh."""
-    t = jnp.where(s <= shadow_threshold, SHADOW, LIT)
-    if highlight_threshold is not None:
-        t = jnp.where(s > highlight_threshold, HIGHLIGHT, t)
+    t = band_tones(jnp.asarray(s), shadow_threshold, highlight_threshold)
     if outline_threshold is not None and n_dot_v is not None:
         t = jnp.where(n_dot_v < outline_threshold, OUTLINE, t)
     if mask is not None:
         t = jnp.where(mask, t, OFF)
     return t.astype(jnp.int32)
-
-
-def soft_shadow(s: Float[Array, "*batch"], shadow_threshold: float, temperature: float) -> Float[Array, "*batch"]:
-    """A soft shadow indicator ``sigmoid((τ_s − S) / T)`` in (0, 1); → the hard step as ``T → 0``."""
-    return jax.nn.sigmoid((shadow_threshold - s) / temperature)
 
 
 def soft_tones(

@@ -14,10 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-from shadingrig.rigs import Rig, ShadingRigError, normalize_light, rig_params
+from shadingrig.rigs import OFF, OUTLINE, Rig, ShadingRigError, normalize_light, rig_params
 from shadingrig.rigs._lights import FORWARD_AXES, UP_AXES
 
-from ._model import OFF, OUTLINE, as_params, field, tones
+from ._model import as_params, field, tones
 
 if TYPE_CHECKING:  # pragma: no cover
     from ._camera import Camera
@@ -136,7 +136,7 @@ def tone_rgba(rig: Rig, tone_image: Int[np.ndarray, "H W"]) -> np.ndarray:
     """
     t = rig.toon
     base = np.asarray(t.base_color, dtype=np.float64)
-    palette = np.stack(
+    palette = np.stack(  # one row a tone code, SHADOW to OUTLINE, so the codes index it
         [
             base * t.shade_intensity,
             base,

@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from jaxtyping import Float
 
-from ..rigs import Rig, ShadingRigError
+from ..rigs import KEY_SCALARS, Rig, ShadingRigError
 from ..rigs._atomic import check_output_file, write_text_atomic
 from ..rigs._lights import FORWARD_AXES, UP_AXES
 from ._camera import Camera
@@ -53,8 +53,9 @@ if TYPE_CHECKING:  # pragma: no cover
 TEMPLATE_FILES = ("viewer.html", "viewer.js", "model.glsl", "blend.glsl", "blend.frag.glsl", "shade.vert.glsl", "shade.frag.glsl")
 """The page's static parts, package data under ``shadingrig/render/viewer/``."""
 
-KEY_SCALARS = ("size", "rotation", "bend", "bulge", "anisotropy", "sharpness", "radius", "normal_smoothing")
-"""Per-key scalars in the key's third and fourth texels, in order (the gain sits in the second)."""
+TEXEL_SCALARS: tuple[str, ...] = tuple(n for n in KEY_SCALARS if n != "gain")
+"""Per-key scalars in the key's third and fourth texels, in the table's order (the gain sits in the second,
+beside the position); ``model.glsl`` reads them in this order."""
 
 SAME_LIGHT = 1e-6
 """Key lights closer than this (``1 − L·L'``) are one marker on the light sphere."""
@@ -99,7 +100,7 @@ def rig_tables(rig: Rig) -> tuple[Float[np.ndarray, "N 4"], dict[str, int]]:
     for j, k in enumerate(flat):
         keys[j, 0] = [*k.light, k.frame if k.frame is not None else 0.0]
         keys[j, 1] = [*k.position, k.gain]
-        keys[j, 2:4] = np.reshape([getattr(k, nm) for nm in KEY_SCALARS], (2, 4))
+        keys[j, 2:4] = np.reshape([getattr(k, nm) for nm in TEXEL_SCALARS], (2, 4))
         if plan:
             keys[j, 4, :3] = plan["key_point"][3 * j:3 * j + 3]
     tris = np.zeros((n_t, 4, 4))
@@ -167,7 +168,6 @@ def _keyframes(job: "Job") -> list[dict[str, Any]]:
 def viewer_data(rig: Rig, mesh: Mesh, camera: Camera | None = None, job: "Job | None" = None) -> dict[str, Any]:
     """Everything the page reads (its ``#sr-data`` JSON): the rig's tables, toon block, markers and the mesh."""
     texels, bases = rig_tables(rig)
-    t = rig.toon
     names = {tuple(float(x) for x in kf.light): kf.name for kf in job.keyframes} if job else None
     markers = key_markers(rig, names)
     if job is not None and rig.drive == "light":  # the job's keyframes are stops too, even where no edit keys them
@@ -191,16 +191,7 @@ def viewer_data(rig: Rig, mesh: Mesh, camera: Camera | None = None, job: "Job | 
         "drive": rig.drive,
         "interpolation": rig.interpolation,
         "kappa": float(rig.kappa),
-        "toon": {
-            "shadow_threshold": t.shadow_threshold,
-            "highlight_threshold": t.highlight_threshold,
-            "outline_threshold": t.outline_threshold,
-            "cast_shadows": bool(t.cast_shadows),
-            "base_color": list(t.base_color),
-            "shade_intensity": t.shade_intensity,
-            "highlight_intensity": t.highlight_intensity,
-            "outline_color": list(t.outline_color),
-        },
+        "toon": rig.toon.to_dict(),
         "edits": [{"name": e.name, "keys": len(e.keys)} for e in rig.edits],
         "tables": _b64(texels, "<f4"),
         "bases": bases,

@@ -27,6 +27,8 @@ from ._rig import (
     Toon as Toon,
     file_sha256 as file_sha256,
 )
+from ._tones import HIGHLIGHT as HIGHLIGHT, LIT as LIT, OFF as OFF, OUTLINE as OUTLINE, SHADOW as SHADOW
+from ._tones import TONE_NAME as TONE_NAME, band_tones as band_tones
 from ._version import __version__ as __version__
 from ._jsonfile import json_value as json_value
 from ._schema import rig_schema as rig_schema, toon_from_dict as toon_from_dict, toon_problems as toon_problems

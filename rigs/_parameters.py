@@ -38,6 +38,10 @@ class Parameter:
       locator attributes): ``normalSmoothing``.
     - ``label``: a short title for UIs and reports (``"normal smoothing"``).
     - ``doc``: one line on what it does.
+    - ``symbol``: the unit's sign in a column heading (``"°"``, ``"×π rad"``); ``""`` where it has none
+      (unitless, and mesh units, whose size only the mesh knows).
+    - ``fmt``: the ``format`` spec a report writes one of its numbers with (``".3f"``; ``"+.3f"`` shows
+      the gain's sign, which says light or shadow).
     """
 
     name: str
@@ -51,6 +55,13 @@ class Parameter:
     attribute: str
     label: str
     doc: str
+    symbol: str = ""
+    fmt: str = ".3f"
+
+    @property
+    def heading(self) -> str:
+        """A column heading: the label and the unit's sign, ``"rotation (°)"``, ``"gain"``."""
+        return f"{self.label} ({self.symbol})" if self.symbol else self.label
 
     @property
     def range_text(self) -> str:
@@ -89,11 +100,11 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("position", 3, None, -COORD_MAX, COORD_MAX, False, False, "mesh units", "position", "position",
               "The edit locator p_e, rig space."),
     Parameter("gain", 1, 1.0, -4.0, 4.0, False, False, "", "gain", "gain",
-              "Signed strength: > 0 adds light, < 0 adds shadow."),
+              "Signed strength: > 0 adds light, < 0 adds shadow.", fmt="+.3f"),
     Parameter("size", 1, 0.1, 0.0, 1.0, True, False, "π rad", "size", "size",
-              "Angular scale in units of pi radians."),
+              "Angular scale in units of pi radians.", symbol="×π rad"),
     Parameter("rotation", 1, 0.0, -COORD_MAX, COORD_MAX, False, False, "degrees", "rotation", "rotation",
-              "Spin of the shape about its axis, degrees."),
+              "Spin of the shape about its axis, degrees.", symbol="°", fmt=".1f"),
     Parameter("bend", 1, 0.0, -1.0, 1.0, False, False, "", "bend", "bend",
               "Warp w_y: bends the shape sideways."),
     Parameter("bulge", 1, 0.0, -1.0, 1.0, False, False, "", "bulge", "bulge",
@@ -103,9 +114,9 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("sharpness", 1, 0.0, 0.0, 1.0, False, False, "", "sharpness", "sharpness",
               "0 round (Gaussian), 1 pointed."),
     Parameter("radius", 1, None, 0.0, COORD_MAX, True, False, "mesh units", "radius", "radius",
-              "Distance falloff from the locator, mesh units; default the mesh's bounding-box diagonal."),
+              "Distance falloff from the locator, mesh units; default the mesh's bounding-box diagonal.", fmt=".3g"),
     Parameter("normal_smoothing", 1, 0.5, 0.0, 1.0, False, False, "", "normalSmoothing", "normal smoothing",
-              "Pulls the normal towards the pivot sphere."),
+              "Pulls the normal towards the pivot sphere.", fmt=".2f"),
 )
 """Every per-key parameter of an edit, in rig-file order (MODEL.md's table without ``pivot``)."""
 

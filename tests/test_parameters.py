@@ -85,3 +85,12 @@ def test_an_out_of_range_parameter_is_refused_with_the_table_range(p: Parameter)
         with pytest.raises(RigError) as e:
             Rig.from_dict(_key_rig(**{p.name: bad}))
         assert e.value.problems == [f"edits[0].keys[0].{p.name} must be in {p.range_text}, got {bad!r}"]
+
+
+def test_report_headings_and_formats_come_from_the_table():
+    from shadingrig.fit._cards import PARAM_COLUMNS
+
+    assert list(PARAM_COLUMNS) == list(KEY_SCALARS)
+    assert PARAM_COLUMNS["size"] == ("size (×π rad)", ".3f") and PARAM_COLUMNS["rotation"] == ("rotation (°)", ".1f")
+    assert PARAM_COLUMNS["gain"][1] == "+.3f" and PARAM_COLUMNS["normal_smoothing"] == ("normal smoothing", ".2f")
+    assert format(-0.25, PARAM_COLUMNS["gain"][1]) == "-0.250" and format(0.25, PARAM_COLUMNS["gain"][1]) == "+0.250"

@@ -24,6 +24,10 @@ from shadingrig.rigs import (
     RigError,
     ShadingRigError,
     Toon,
+    HIGHLIGHT,
+    LIT,
+    SHADOW,
+    band_tones,
     edit_at_frame,
     edit_at_light,
     json_value,
@@ -553,6 +557,14 @@ def test_toon_from_dict_fills_defaults_and_reports_as_the_rig_schema_does():
     # unchecked (a file already checked whole), it only builds
     assert toon_from_dict({"shadow_threshold": 0.2, "highlight_threshold": 0.1}, check=False).highlight_threshold == 0.1
     assert toon_from_dict({"base_color": None}, check=False) == Toon()
+
+
+def test_band_tones_are_shadow_at_or_below_the_threshold_and_highlight_above_its_own():
+    s = np.array([-1.0, 0.0, 1e-9, 0.7, 0.70001])
+    assert band_tones(s, 0.0).tolist() == [SHADOW, SHADOW, LIT, LIT, LIT]
+    t = band_tones(s, 0.0, 0.7)
+    assert isinstance(t, np.ndarray) and t.tolist() == [SHADOW, SHADOW, LIT, LIT, HIGHLIGHT]
+    assert band_tones(np.zeros((2, 3)), -0.5).shape == (2, 3)
 
 
 def test_immutable():
