@@ -11,8 +11,9 @@ worker processes with one compute thread each. Dask workers preload
 ``shadingrig.batch.dask_preload``.
 
 The fitter is used through ``shadingrig.fit``'s ``load_job``, ``run_job`` and
-``enable_compilation_cache``, imported where a fit happens: planning a batch
-(and this package's import) does not load JAX.
+``enable_compilation_cache``, imported where a job is first read or fitted:
+importing this package, or the Dask preload, does not load JAX, so an
+``XLA_FLAGS`` set after it still counts.
 """
 
 from ._dask import DASK_PRELOAD as DASK_PRELOAD, dask_client as dask_client, dask_worker_argv as dask_worker_argv

@@ -56,7 +56,7 @@ def input_hash(job_path: str | os.PathLike[str], overrides: Mapping[str, Any] | 
                min_iou: float | None = None) -> str:
     """SHA-256 of what a job's fit depends on: shadingrig's version, the job file, its overrides, its mesh
     and its targets (their bytes), and ``min_iou``. Raises ``ShadingRigError`` for a job that does not load."""
-    from shadingrig.fit import load_job  # JAX loads with the fitter: not in processes that only plan
+    from shadingrig.fit import load_job  # the fitter (and JAX) on first use, not on import: see __init__
 
     job = load_job(job_path, overrides)
     h = hashlib.sha256()
