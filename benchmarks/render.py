@@ -17,33 +17,19 @@ each also as a ratio against the Mitsuba G-buffer time measured in the same run.
 
 from __future__ import annotations
 
-import argparse
-import statistics
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gbuffer import SPOT, time_gbuffer  # benchmarks/gbuffer.py (this script's folder is on sys.path)
-from shadingrig.render import BACKENDS, Camera, field, gbuffer, load_mesh, shading_field
+from gbuffer import bench_setup, median_time, time_gbuffer  # benchmarks/gbuffer.py (this script's folder is on sys.path)
+from shadingrig.render import BACKENDS, Camera, field, gbuffer, shading_field
 from shadingrig.render._shade import rig_axes, rig_edit_params
 from shadingrig.rigs import Edit, Key, Rig, light_from_angles
 
 REPEAT = 5
 N_EDITS = 8
-
-
-def median_time(fn, repeat: int = REPEAT) -> float:
-    """Median wall time in seconds of ``repeat`` calls of ``fn`` (after one warm-up call)."""
-    fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def surface_points(mesh, n_points: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -84,17 +70,12 @@ def eight_edit_rig(mesh, pos: np.ndarray, nrm: np.ndarray, seed: int = 1) -> Rig
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--size", type=int, default=512, help="image width and height in pixels (default 512)")
-    parser.add_argument("--mesh", type=Path, default=SPOT, help="mesh file (default: the bundled spot.obj)")
-    args = parser.parse_args()
-    mesh = load_mesh(args.mesh)
+    args, mesh, camera = bench_setup(__doc__)
     n = args.size * args.size
     print(f"render benchmarks, {mesh.path} ({len(mesh.faces)} faces), {args.size}×{args.size}; "
           f"warm, median of {REPEAT}; JAX on {jax.devices()[0].platform} ({jnp.result_type(float)})")
 
     # ------------------------------------------------- G-buffer (benchmarks/gbuffer.py)
-    camera = Camera.framing(mesh, args.size, args.size, direction=(0.4, 0.3, 1.0), margin=0.8)
     gb_times = {b: time_gbuffer(mesh, camera, b, repeat=REPEAT) for b in BACKENDS}
     base = gb_times["mitsuba"]
     print(f"G-buffer, camera rays (coverage {gbuffer(mesh, camera, 'mitsuba').coverage:.0%}):")
@@ -110,7 +91,7 @@ def main() -> None:
     s = shading_field(rig, pos, nrm, L)
     first = time.perf_counter() - t0
     assert s.shape == (n,) and np.all(np.isfinite(s))
-    t_public = median_time(lambda: shading_field(rig, pos, nrm, L))
+    t_public = median_time(lambda: shading_field(rig, pos, nrm, L), REPEAT)
 
     dt = jnp.result_type(float)
     up, fwd = rig_axes(rig)
@@ -119,7 +100,7 @@ def main() -> None:
     t0 = time.perf_counter()
     core = jax.jit(field).lower(*args_core).compile()
     compile_core = time.perf_counter() - t0
-    t_core = median_time(lambda: core(*args_core).block_until_ready())
+    t_core = median_time(lambda: core(*args_core).block_until_ready(), REPEAT)
     assert np.allclose(np.asarray(core(*args_core)), s, atol=1e-5)
 
     print(f"field S, {N_EDITS} edits × 2 keys, {n} points all on the mesh:")

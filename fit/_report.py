@@ -933,34 +933,29 @@ def write_report(
     """
     out = Path(out_dir)
     img_dir = out / "report"
-    stems = _file_stems([k.name for k in keys])
-    all_pngs: list[dict[str, bytes]] = []
-    all_sizes: list[dict[str, tuple[int, int]]] = []
-    for k, stem in zip(keys, stems):
-        images = key_images(k)
-        pngs = {kind: png_bytes(a) for kind, a in images.items()}
-        for kind, data in pngs.items():
-            write_bytes_atomic(img_dir / f"{stem}_{kind}.png", data)
-        all_pngs.append(pngs)
-        all_sizes.append({kind: (a.shape[1], a.shape[0]) for kind, a in images.items()})
-    pair_pngs: list[dict[str, bytes]] = []
-    pair_sizes: list[dict[str, tuple[int, int]]] = []
-    for p, stem in zip(pairs, _file_stems([pair_stem(p) for p in pairs])):
-        images = pair_images(p)
-        pngs = {kind: png_bytes(a) for kind, a in images.items()}
-        for kind, data in pngs.items():
-            write_bytes_atomic(img_dir / f"{stem}_{kind}.png", data)
-        pair_pngs.append(pngs)
-        pair_sizes.append({kind: (a.shape[1], a.shape[0]) for kind, a in images.items()})
-    title = "shadingrig fit report" + (f": {summary['name']}" if summary.get("name") else "")
+    # the PNGs first, so a page on disk never names an image that is not there yet
+    key_files = [_write_images(img_dir, stem, key_images(k)) for k, stem in zip(keys, _file_stems([k.name for k in keys]))]
+    pair_files = [_write_images(img_dir, stem, pair_images(p))
+                  for p, stem in zip(pairs, _file_stems([pair_stem(p) for p in pairs]))]
     edits_html = "" if cards is None else _write_cards(img_dir, cards)
-    page = render_report_html(keys, summary, all_pngs, all_sizes, title, pairs, pair_pngs, pair_sizes, loo, between_note,
-                              edits_html)
+    title = "shadingrig fit report" + (f": {summary['name']}" if summary.get("name") else "")
+    page = render_report_html(keys, summary, [png for png, _ in key_files], [size for _, size in key_files], title,
+                              pairs, [png for png, _ in pair_files], [size for _, size in pair_files], loo,
+                              between_note, edits_html)
     if viewer is not None:
         from ._report_viewer import live_section
 
         page = page.replace("</body></html>", live_section(viewer, [k.name for k in keys]) + "</body></html>", 1)
     return write_text_atomic(out / "report.html", page)
+
+
+def _write_images(img_dir: Path, stem: str, images: Mapping[str, UInt8[np.ndarray, "h w 4"]]
+                  ) -> tuple[dict[str, bytes], dict[str, tuple[int, int]]]:
+    """Write each image as ``img_dir/<stem>_<kind>.png``; return the PNG bytes and ``(width, height)`` by kind."""
+    pngs = {kind: png_bytes(a) for kind, a in images.items()}
+    for kind, data in pngs.items():
+        write_bytes_atomic(img_dir / f"{stem}_{kind}.png", data)
+    return pngs, {kind: (a.shape[1], a.shape[0]) for kind, a in images.items()}
 
 
 def _write_cards(img_dir: Path, cards: Sequence[EditCard]) -> str:

@@ -32,6 +32,7 @@ import numpy as np
 from jaxtyping import Float
 
 from ..rigs._errors import ShadingRigError
+from ..rigs._lights import given_numbers
 from ..rigs._limits import COORD_MAX, IMAGE_PIXELS_MAX, IMAGE_SIDE_MAX
 from ..rigs._mesh import Mesh
 
@@ -44,12 +45,7 @@ _KEYS = ("position", "target", "up", "fov", "width", "height", "projection", "or
 
 
 def _vec3(value: Any, where: str) -> tuple[float, float, float]:
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
-        raise ShadingRigError(f"{where} must be three numbers [x, y, z], got {value!r}")
-    try:
-        v = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
-        raise ShadingRigError(f"{where} must be three numbers [x, y, z], got {value!r}") from None
+    v = given_numbers(value, where, "must be three numbers [x, y, z]", "must be three numbers [x, y, z]")
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise ShadingRigError(f"{where} must be three finite numbers [x, y, z], got {value!r}")
     if np.any(np.abs(v) > COORD_MAX):

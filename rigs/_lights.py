@@ -27,6 +27,21 @@ FORWARD_AXES: dict[str, tuple[float, float, float]] = {"Y": (0.0, 0.0, 1.0), "Z"
 """The fallback axis where the edit's axis is (anti)parallel to up (MODEL.md step 1)."""
 
 
+def given_numbers(value: Any, where: str, not_a_list: str, not_numbers: str) -> np.ndarray:
+    """A list, tuple or array of numbers a user gave, as float64 (any shape: the caller checks it).
+
+    Text, a mapping, a single number and the like raise ``ShadingRigError`` ``"<where> <not_a_list>, got …"``;
+    a list whose items are not numbers (or are ragged) ``"<where> <not_numbers>, got …"``.
+    """
+    # text is a Sequence too: it is refused as not a list, not as a list of bad items
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise ShadingRigError(f"{where} {not_a_list}, got {value!r}")
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ShadingRigError(f"{where} {not_numbers}, got {value!r}") from None
+
+
 def check_up(up: str, where: str = "up") -> Up:
     """Return ``up`` if it is ``"Y"`` or ``"Z"``, else raise a ``ShadingRigError``."""
     if up not in UP_AXES:
@@ -69,12 +84,7 @@ def normalize_light(value: Any, up: Up = "Y", where: str = "light") -> np.ndarra
         if not (math.isfinite(az) and math.isfinite(el)):
             raise ShadingRigError(f"{where}: azimuth and elevation must be finite, got {dict(value)!r}")
         return light_from_angles(az, el, up)
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
-        raise ShadingRigError(f"{where} must be [x, y, z] or {{\"azimuth\": deg, \"elevation\": deg}}, got {value!r}")
-    try:
-        v = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
-        raise ShadingRigError(f"{where} must be three numbers, got {value!r}") from None
+    v = given_numbers(value, where, 'must be [x, y, z] or {"azimuth": deg, "elevation": deg}', "must be three numbers")
     if v.shape != (3,):
         raise ShadingRigError(f"{where} must be three numbers [x, y, z], got {value!r}")
     if not np.all(np.isfinite(v)):

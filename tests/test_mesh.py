@@ -171,28 +171,22 @@ def test_unreadable_file(tmp_path, ext):
     _raises(p)
 
 
-def test_empty_mesh(tmp_path):
-    p = tmp_path / "points.obj"
-    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
-    _raises(p, "no faces")
-    e = tmp_path / "empty.obj"
-    e.write_text("# nothing\n")
-    _raises(e, "no faces")
+UNSHADEABLE_OBJS: dict[str, tuple[str, str]] = {
+    "points": ("v 0 0 0\nv 1 0 0\nv 0 1 0\n", "no faces"),
+    "empty": ("# nothing\n", "no faces"),
+    "nan": ("v 0 0 0\nv 1 0 0\nv 0 nan 0\nv 1 1 0\nf 1 2 4\nf 1 4 3\n", "not finite"),
+    "inf": ("v 0 0 0\nv 1 0 0\nv 0 inf 0\nf 1 2 3\n", "not finite"),
+    "flat": ("v 0 0 0\nv 1 1 1\nv 2 2 2\nv 3 0 0\nf 1 2 3\nf 1 1 4\n", "degenerate"),
+}
+"""OBJ files with nothing to shade (no faces, non-finite vertices, only degenerate faces) and a word of the message."""
 
 
-def test_non_finite_vertices(tmp_path):
-    p = tmp_path / "nan.obj"
-    p.write_text("v 0 0 0\nv 1 0 0\nv 0 nan 0\nv 1 1 0\nf 1 2 4\nf 1 4 3\n")
-    _raises(p, "not finite")
-    q = tmp_path / "inf.obj"
-    q.write_text("v 0 0 0\nv 1 0 0\nv 0 inf 0\nf 1 2 3\n")
-    _raises(q, "not finite")
-
-
-def test_only_degenerate_faces(tmp_path):
-    p = tmp_path / "flat.obj"
-    p.write_text("v 0 0 0\nv 1 1 1\nv 2 2 2\nv 3 0 0\nf 1 2 3\nf 1 1 4\n")
-    _raises(p, "degenerate")
+@pytest.mark.parametrize("name", UNSHADEABLE_OBJS)
+def test_a_mesh_with_nothing_to_shade_is_refused_by_name(tmp_path, name):
+    text, word = UNSHADEABLE_OBJS[name]
+    p = tmp_path / f"{name}.obj"
+    p.write_text(text)
+    _raises(p, word)
 
 
 def test_degenerate_faces_among_good_ones_are_dropped(tmp_path):
