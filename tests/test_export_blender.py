@@ -24,41 +24,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _support import MESHES, REPO, SAMPLE_RANGES, around, bpy_python, random_scalars, unit
 from shadingrig.rigs import Rig
-from shadingrig.rigs.export import export_rig
-from shadingrig.rigs.export._blender import ADDON_NAME, addon_source
+from shadingrig.rigs.export import addon_source, export_rig
+from shadingrig.rigs.export._blender import ADDON_NAME
 
 pytestmark = pytest.mark.xdist_group("export_blender")  # module fixtures: one worker runs this file
 
-REPO = Path(__file__).resolve().parent.parent
-MESHES = REPO / "examples" / "meshes"
 SIZE = 128
 LIGHTS = [(0.3, 0.5, 0.8), (0.8, 0.3, 0.5), (-0.6, 0.4, 0.7), (0.1, 0.9, 0.3)]
 AGREEMENT = 0.98
 
 
 # ------------------------------------------------------------------ helpers
-def bpy_python() -> str:
-    """The bpy venv's python, or fail (CI) / skip (locally)."""
-    exe = os.environ.get("SHADINGRIG_BPY_PYTHON") or str(REPO / ".venv-bpy" / "bin" / "python")
-    if not Path(exe).exists():
-        msg = f"the bpy venv's python {exe} is missing: run tests/run.sh, which creates it (or set SHADINGRIG_BPY_PYTHON)"
-        if os.environ.get("CI"):
-            pytest.fail(msg)
-        pytest.skip(msg)
-    return exe
-
-
 def run_bpy(args: list[str], timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
     proc = subprocess.run([bpy_python(), *map(str, args)], capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
         raise AssertionError(f"bpy run failed ({proc.returncode}):\n{(proc.stdout + proc.stderr)[-4000:]}")
     return proc
-
-
-def unit(v) -> list[float]:
-    v = np.asarray(v, dtype=np.float64)
-    return [float(x) for x in v / np.linalg.norm(v)]
 
 
 def suzanne_rig(path: Path, drive: str = "light") -> Path:
@@ -94,30 +77,19 @@ def suzanne_rig(path: Path, drive: str = "light") -> Path:
         for e in edits:
             if e["name"] != "rim":
                 e["keys"][0]["frame"] = 1
-    data = {
-        "format": "shadingrig.rig",
-        "version": 1,
-        "name": "suzanne test",
-        "mesh": {"path": str(MESHES / "suzanne.obj")},
-        "toon": {"shadow_threshold": 0.0, "highlight_threshold": 0.75, "outline_threshold": 0.15,
-                 "base_color": [0.8, 0.6, 0.5], "shade_intensity": 0.45, "highlight_intensity": 0.6,
-                 "outline_color": [0.1, 0.05, 0.2]},
-        "interpolation": {"sharpness": 6.0},
-        "drive": drive,
-        "edits": edits,
-    }
+    toon = {"shadow_threshold": 0.0, "highlight_threshold": 0.75, "outline_threshold": 0.15,
+            "base_color": [0.8, 0.6, 0.5], "shade_intensity": 0.45, "highlight_intensity": 0.6,
+            "outline_color": [0.1, 0.05, 0.2]}
+    return write_suzanne_rig(path, version=1, name="suzanne test", toon=toon, edits=edits,
+                             interpolation={"sharpness": 6.0}, drive=drive)
+
+
+def write_suzanne_rig(path: Path, *, version: int, name: str, toon: dict, edits: list, **fields) -> Path:
+    """A hand-made rig file on the bundled Suzanne (its mesh by absolute path); ``fields``: the rest."""
+    data = {"format": "shadingrig.rig", "version": version, "name": name,
+            "mesh": {"path": str(MESHES / "suzanne.obj")}, "toon": toon, **fields, "edits": edits}
     path.write_text(json.dumps(data, indent=1), encoding="utf-8")
     return path
-
-
-def around(axis, deg: float, az: float) -> list[float]:
-    """The direction ``deg`` degrees from ``axis``, at azimuth ``az`` degrees about it."""
-    a = np.asarray(unit(axis))
-    t = np.cross(a, [0.0, 0.0, 1.0] if abs(a[2]) < 0.9 else [1.0, 0.0, 0.0])
-    t /= np.linalg.norm(t)
-    b = np.cross(a, t)
-    th, ph = np.radians(deg), np.radians(az)
-    return unit(np.cos(th) * a + np.sin(th) * (np.cos(ph) * t + np.sin(ph) * b))
 
 
 V2_AXIS = unit([0.2, 0.45, 0.85])
@@ -127,6 +99,12 @@ V2_KEYS = {
     "patch": [around(V2_AXIS, 32, a) for a in (10, 100, 190, 280)],  # cocircular
     "glint": [around(V2_AXIS, 26 + 6 * i, a) for i, a in enumerate((0, 70, 150, 215, 290))],
 }
+
+
+V2_RANGES = {**SAMPLE_RANGES, "gain": (0.7, 1.3), "size": (0.1, 0.22), "rotation": (-60.0, 60.0),
+             "anisotropy": (0.0, 0.6), "sharpness": (0.0, 0.8), "radius": (0.7, 1.2), "normal_smoothing": (0.1, 0.9)}
+"""Where the v2 rig's keys draw their scalars (``_support.random_scalars``): the gain in units of the
+edit's own gain, the radius in mesh diagonals."""
 
 
 def suzanne_rig_v2(path: Path, kind: str | None = None) -> Path:
@@ -139,15 +117,12 @@ def suzanne_rig_v2(path: Path, kind: str | None = None) -> Path:
     rng = np.random.default_rng(12)
 
     def keys(lights, gain, spot):
+        """A key per light, its locator towards ``spot`` (jittered), its scalars from V2_RANGES."""
         out = []
-        for i, L in enumerate(lights):
+        for L in lights:
             d = np.asarray(spot) + 0.5 * rng.normal(size=3)
             out.append({"light": L, "position": [float(x) for x in c + 0.6 * diag * np.asarray(unit(d))],
-                        "gain": float(gain * rng.uniform(0.7, 1.3)), "size": float(rng.uniform(0.1, 0.22)),
-                        "rotation": float(rng.uniform(-60, 60)), "bend": float(rng.uniform(-0.3, 0.3)),
-                        "bulge": float(rng.uniform(-0.3, 0.3)), "anisotropy": float(rng.uniform(0, 0.6)),
-                        "sharpness": float(rng.uniform(0, 0.8)), "radius": float(diag * rng.uniform(0.7, 1.2)),
-                        "normal_smoothing": float(rng.uniform(0.1, 0.9))})
+                        **random_scalars(rng, V2_RANGES, {"gain": gain, "radius": diag})})
         return out
 
     rim = keys(V2_KEYS["rim"], 1.5, [-0.7, 0.1, 0.6])
@@ -161,20 +136,10 @@ def suzanne_rig_v2(path: Path, kind: str | None = None) -> Path:
         {"name": "glint", "projection": "light", "pivot": [float(x) for x in c + 0.05 * diag],
          "keys": keys(V2_KEYS["glint"], 1.0, [0.1, 0.2, 1.0])},
     ]
-    data = {
-        "format": "shadingrig.rig",
-        "version": 2,
-        "name": "suzanne v2",
-        "mesh": {"path": str(MESHES / "suzanne.obj")},
-        "toon": {"shadow_threshold": 0.0, "highlight_threshold": 0.8, "outline_threshold": 0.12,
-                 "base_color": [0.7, 0.75, 0.5], "shade_intensity": 0.4, "highlight_intensity": 0.6},
-        "drive": "light",
-        "edits": edits,
-    }
-    if kind is not None:
-        data["interpolation"] = {"kind": kind}
-    path.write_text(json.dumps(data, indent=1), encoding="utf-8")
-    return path
+    toon = {"shadow_threshold": 0.0, "highlight_threshold": 0.8, "outline_threshold": 0.12,
+            "base_color": [0.7, 0.75, 0.5], "shade_intensity": 0.4, "highlight_intensity": 0.6}
+    more = {} if kind is None else {"interpolation": {"kind": kind}}
+    return write_suzanne_rig(path, version=2, name="suzanne v2", toon=toon, edits=edits, drive="light", **more)
 
 
 def v2_lights() -> dict[str, list[float]]:
@@ -377,18 +342,24 @@ def test_export_can_build_the_blend(tmp_path):
     assert paths[-1].stat().st_size > 100_000
 
 
-@pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    """Export the Suzanne rig, build the .blend and render it under every light in one Blender run."""
+def exported(tmp_path_factory, folder: str, write_rig, size: int = SIZE):
+    """A module fixture's start: the rig ``write_rig`` writes, exported for Blender into ``<tmp>/export``,
+    and the camera framing Suzanne, written to ``<tmp>/camera.json``. **Returns:** ``(tmp, out, camera)``."""
     bpy_python()
     from shadingrig.render import load_mesh
 
-    tmp = tmp_path_factory.mktemp("blender")
-    rig = Rig.load(suzanne_rig(tmp / "rig.json"))
+    tmp = tmp_path_factory.mktemp(folder)
     out = tmp / "export"
-    export_rig(rig, "blender", out)
-    cam = camera(load_mesh(MESHES / "suzanne.obj"))
+    export_rig(Rig.load(write_rig(tmp / "rig.json")), "blender", out)
+    cam = camera(load_mesh(MESHES / "suzanne.obj"), size)
     (tmp / "camera.json").write_text(json.dumps(cam.to_dict()))
+    return tmp, out, cam
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """Export the Suzanne rig, build the .blend and render it under every light in one Blender run."""
+    tmp, out, cam = exported(tmp_path_factory, "blender", suzanne_rig)
     t0 = time.perf_counter()
     args = [out / ADDON_NAME, "--", out / "suzanne_test.json", out / "suzanne.obj", tmp / "rig.blend",
             "--camera", tmp / "camera.json", "--render", tmp / "light{i}.png"]
@@ -420,16 +391,30 @@ def test_cycles_render_agrees_with_the_model(built):
         assert set(np.unique(ref)) >= {0, 1, 2, 3}  # every band shows
 
 
-REOPEN = textwrap.dedent(
+LOAD_ADDON = textwrap.dedent(
     r'''
-    import importlib.util, json, sys
+    import importlib.util
+
+
+    def load_addon(path):
+        """The exported add-on as a module, in the Blender run (its functions; nothing registered)."""
+        spec = importlib.util.spec_from_file_location("shadingrig_blender", path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    '''
+)
+"""The start of the Blender-side scripts below: a loader of the add-on they test."""
+
+
+REOPEN = LOAD_ADDON + textwrap.dedent(
+    r'''
+    import json, sys
     import bpy
     from mathutils import Vector
 
     blend, addon, out, rig_json = sys.argv[sys.argv.index("--") + 1:]
-    spec = importlib.util.spec_from_file_location("shadingrig_blender", addon)
-    sr = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(sr)
+    sr = load_addon(addon)
     res = {"autorun": bpy.context.preferences.filepaths.use_scripts_auto_execute}
     bpy.ops.wm.open_mainfile(filepath=blend, load_ui=False)
     scene = bpy.context.scene
@@ -532,16 +517,14 @@ def test_reopened_file_follows_the_sun_and_writes_back(built):
     assert Rig.load(tmp / "written_op.json").replace(mesh_path=None) == rig.replace(mesh_path=None)
 
 
-NORMALS = textwrap.dedent(
+NORMALS = LOAD_ADDON + textwrap.dedent(
     r'''
-    import importlib.util, sys
+    import sys
     import bpy
     import numpy as np
 
     addon, rig, mesh, out = sys.argv[sys.argv.index("--") + 1:]
-    spec = importlib.util.spec_from_file_location("shadingrig_blender", addon)
-    sr = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(sr)
+    sr = load_addon(addon)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     obj = sr.import_rig(rig, mesh)
     me = obj.data
@@ -672,15 +655,7 @@ def test_z_up_rig_agrees(tmp_path):
 @pytest.fixture(scope="module")
 def built_v2(tmp_path_factory):
     """The v2 Suzanne rig exported, built and rendered under the v2 lights, and written back, in Blender."""
-    bpy_python()
-    from shadingrig.render import load_mesh
-
-    tmp = tmp_path_factory.mktemp("blender_v2")
-    rig = Rig.load(suzanne_rig_v2(tmp / "rig.json"))
-    out = tmp / "export"
-    export_rig(rig, "blender", out)
-    cam = camera(load_mesh(MESHES / "suzanne.obj"), 112)
-    (tmp / "camera.json").write_text(json.dumps(cam.to_dict()))
+    tmp, out, cam = exported(tmp_path_factory, "blender_v2", suzanne_rig_v2, 112)
     lights = v2_lights()
     args = [out / ADDON_NAME, "--", out / "suzanne_v2.json", tmp / "v2.blend", "--camera", tmp / "camera.json",
             "--render", tmp / "v2_{i}.png"]
@@ -705,15 +680,13 @@ def built_v2(tmp_path_factory):
     return {"tmp": tmp, "out": out, "rig": Rig.load(out / "suzanne_v2.json"), "camera": cam, "lights": lights, "reopen": res}
 
 
-REOPEN_V2 = textwrap.dedent(
+REOPEN_V2 = LOAD_ADDON + textwrap.dedent(
     r'''
-    import importlib.util, json, sys
+    import json, sys
     import bpy
 
     blend, addon, bad_dir = sys.argv[sys.argv.index("--") + 1:]
-    spec = importlib.util.spec_from_file_location("shadingrig_blender", addon)
-    sr = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(sr)
+    sr = load_addon(addon)
     errors = {}
     for name in ("v1_linear", "v2_opposite", "v3", "v2_unknown_kind"):
         try:
@@ -836,14 +809,31 @@ def test_export_writes_the_jobs_camera_beside_the_rig(tmp_path):
     assert not any(p.name.endswith(".camera.json") for p in gone)
 
 
-def test_addon_units_are_the_rig_formats():
-    """The add-on's copy of the units table (it imports nothing of shadingrig) is rigs._rig.UNITS."""
+def test_addon_parameter_block_is_the_table():
+    """The add-on imports nothing of shadingrig, so the parameter table and the units reach it as a generated
+    block; the shipped template's block is what the table writes today, and it reads back as the table."""
+    from shadingrig.rigs import KEY_DEFAULTS, KEY_SCALARS, PARAMETER
     from shadingrig.rigs._rig import UNITS
+    from shadingrig.rigs.export._addon_table import BEGIN, END, table_block, with_table_block
+    from shadingrig.rigs.export._blender import template_source
 
-    tree = ast.parse(addon_source())
-    copy = next(ast.literal_eval(n.value) for n in tree.body
-                if isinstance(n, ast.Assign) and any(getattr(t, "id", None) == "UNITS" for t in n.targets))
-    assert copy == UNITS
+    src = template_source()
+    block = src[src.index(BEGIN):src.index(END) + len(END)]
+    assert block == table_block(), (
+        "the add-on template's parameter block is out of date with rigs/_parameters.py: run python -c "
+        "\"from shadingrig.rigs.export._addon_table import regenerate_template as r; r()\"")
+    assert addon_source() == src  # the exporter writes the template as shipped
+    ns: dict = {}
+    exec(compile(block, "shadingrig_blender.py (parameter block)", "exec"), ns)
+    assert ns["KEY_SCALARS"] == KEY_SCALARS and ns["KEY_DEFAULTS"] == KEY_DEFAULTS and ns["UNITS"] == UNITS
+    assert list(ns["KEY_RANGES"]) == list(KEY_SCALARS)
+    for name, (lo, hi, tooltip) in ns["KEY_RANGES"].items():
+        p = PARAMETER[name]
+        assert hi == p.high and (p.low < lo < p.high if p.low_open else lo == p.low), name
+        assert p.contains(lo) and p.contains(hi) and tooltip and p.doc.startswith(tooltip), name
+    # a block put in a template that lacks the markers is refused, not appended somewhere
+    with pytest.raises(ValueError, match="markers"):
+        with_table_block(src.replace(BEGIN, ""))
 
 
 def test_no_bpy_python_says_what_to_install(tmp_path, monkeypatch):

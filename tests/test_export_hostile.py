@@ -24,8 +24,7 @@ from _support import load_test_module
 
 from shadingrig.rigs import Rig, validate_rig
 from shadingrig.rigs._errors import RigError
-from shadingrig.rigs.export import IDENTIFIER_MAX, export_rig, rig_name, safe_identifier, unique_identifiers
-from shadingrig.rigs.export._blender import addon_source
+from shadingrig.rigs.export import IDENTIFIER_MAX, addon_source, export_rig, rig_name, safe_identifier, unique_identifiers
 
 
 maya_tests = load_test_module("test_export_maya")
@@ -150,7 +149,7 @@ def test_maya_script_runs_only_the_rigs_calls(tmp_path, pair, monkeypatch):
 
 def test_usd_and_blender_give_the_names_back(tmp_path, pair):
     pytest.importorskip("pxr", reason="usd-core is a test dependency: run tests/run.sh")
-    from shadingrig.rigs.export._usd import read_usd_rig
+    from shadingrig.rigs.export import read_usd_rig
 
     hostile, _ = pair
     usda = export_rig(hostile, "usd", tmp_path / "usd")[0]  # the .usda, then its OSL shader

@@ -3,6 +3,7 @@ it makes exactly the calls the rig implies. No Maya runs here (docs/maya.md says
 
 from __future__ import annotations
 
+import re
 import sys
 import types
 from pathlib import Path
@@ -10,33 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import re
-
-from shadingrig.rigs import Edit, Key, Rig, Toon, edit_at_frame, kappa_for_keys, rig_params, validate_rig
+from _support import LIGHTS, SAMPLE_RANGES, around, sample_rig, unit
+from shadingrig.rigs import Rig, Toon, edit_at_frame, kappa_for_keys, rig_params
 from shadingrig.rigs._blend import blend_plan, plan_weights
-from shadingrig.rigs.export import export_rig
-from shadingrig.rigs.export._maya import PARAM_ATTRS, locator_names
+from shadingrig.rigs.export import KEY_ATTRIBUTES, edit_identifiers, export_rig
 
-
-def unit(v) -> tuple[float, float, float]:
-    v = np.asarray(v, dtype=np.float64)
-    v = v / np.linalg.norm(v)
-    return (float(v[0]), float(v[1]), float(v[2]))
-
-
-LIGHTS = [unit([0.3, 0.8, 0.5]), unit([-0.7, 0.4, 0.4]), unit([0.5, -0.2, 0.8])]
 NAMES = ["cheek light", "cheek-light", "9 shadow"]
-
-
-def around(axis, deg: float, az: float) -> tuple[float, float, float]:
-    """The direction ``deg`` degrees from ``axis``, at azimuth ``az`` degrees about it."""
-    a = np.asarray(unit(axis))
-    t = np.cross(a, [0.0, 0.0, 1.0])
-    t /= np.linalg.norm(t)
-    b = np.cross(a, t)
-    th, ph = np.radians(deg), np.radians(az)
-    return unit(np.cos(th) * a + np.sin(th) * (np.cos(ph) * t + np.sin(ph) * b))
-
 
 AXIS = unit([0.2, 0.7, 0.6])
 KEY_SETS = {
@@ -49,44 +29,19 @@ KEY_SETS = {
 
 
 def make_rig(drive: str, seed: int = 0, interpolation: str = "linear", key_sets=None) -> Rig:
-    """Three edits with LIGHTS' keys (or one edit per entry of ``key_sets``), one with its own pivot."""
-    rng = np.random.default_rng(seed)
-    edits = []
+    """The shared sample rig (``_support.sample_rig``): three edits with LIGHTS' keys (or one edit per entry
+    of ``key_sets``), locators 1.5 from the origin, the second with its own pivot, the third projected
+    from the light."""
     sets = key_sets or [LIGHTS] * len(NAMES)
-    names = NAMES if key_sets is None else [f"edit {i}" for i in range(len(sets))]
-    for i, (name, lights) in enumerate(zip(names, sets)):
-        frames = rng.permutation(len(lights))
-        keys = tuple(
-            Key(
-                light=L,
-                position=tuple(float(c) for c in 1.5 * np.asarray(unit(rng.normal(size=3)))),
-                gain=float(rng.uniform(-1.5, 1.5)),
-                size=float(rng.uniform(0.1, 0.3)),
-                rotation=float(rng.uniform(-90, 90)),
-                bend=float(rng.uniform(-0.3, 0.3)),
-                bulge=float(rng.uniform(-0.3, 0.3)),
-                anisotropy=float(rng.uniform(0.0, 0.5)),
-                sharpness=float(rng.uniform(0.0, 1.0)),
-                radius=float(rng.uniform(1.0, 3.0)),
-                normal_smoothing=float(rng.uniform(0.0, 1.0)),
-                frame=float(1 + 12 * frames[j]) if drive == "frame" else None,
-            )
-            for j, L in enumerate(lights)
-        )
-        edits.append(
-            Edit(name=name, keys=keys, projection="light" if i == 2 else "pivot", pivot=(0.1, 0.2, 0.0) if i == 1 else None)
-        )
-    rig = Rig(
-        edits=tuple(edits),
-        pivot=(0.0, 0.0, 0.0),
+    return sample_rig(
+        sets, seed=seed, names=NAMES if key_sets is None else [f"edit {i}" for i in range(len(sets))],
+        reach=1.5, ranges={**SAMPLE_RANGES, "radius": (1.0, 3.0)}, drive=drive, frames=(1, 12),
+        light_projected=[2], pivots={1: (0.1, 0.2, 0.0)},
         toon=Toon(highlight_threshold=0.6, outline_threshold=None),
         kappa=kappa_for_keys(np.asarray(LIGHTS)),
-        interpolation=interpolation,  # type: ignore[arg-type]
-        drive=drive,  # type: ignore[arg-type]
+        interpolation=interpolation,
         name="maya rig",
     )
-    validate_rig(rig)
-    return rig
 
 
 # ------------------------------------------------------ a recording maya.cmds
@@ -339,9 +294,9 @@ def check_expressions(cmds: FakeCmds, rig: Rig, root: str, locs: list[str], ligh
     want = rig_params(rig, np.asarray(light))
     for i, loc in enumerate(locs):
         got = run_expression(cmds.values[f"{loc}_keyBlend.expression"], cmds)
-        assert set(got) == {f"{loc}.translate{a}" for a in "XYZ"} | {f"{loc}.{a}" for a in PARAM_ATTRS.values()}
+        assert set(got) == {f"{loc}.translate{a}" for a in "XYZ"} | {f"{loc}.{a}" for a in KEY_ATTRIBUTES.values()}
         np.testing.assert_allclose([got[f"{loc}.translate{a}"] for a in "XYZ"], want["position"][i], rtol=1e-12, atol=1e-12)
-        for field, attr in PARAM_ATTRS.items():
+        for field, attr in KEY_ATTRIBUTES.items():
             assert got[f"{loc}.{attr}"] == pytest.approx(float(want[field][i]), rel=1e-12, abs=1e-12), (loc, attr)
 
 
@@ -354,7 +309,7 @@ def test_maya_expressions_play_the_rigs_blend(tmp_path, monkeypatch, interpolati
     script, _ = export_rig(rig, "maya", tmp_path, hook_renderman=False)
     cmds = FakeCmds()
     run_script(script, cmds, monkeypatch)
-    locs = locator_names(rig)
+    locs = edit_identifiers(rig)
     five = blend_plan(np.asarray(KEY_SETS["five"]))
     X = np.asarray(five["points"])
 
@@ -407,7 +362,7 @@ def test_maya_script_makes_the_rigs_calls(tmp_path, monkeypatch, drive, interpol
 
     root = "maya_rig_shadingRig"
     assert cmds.nodes[root] == "transform"
-    locs = locator_names(rig)
+    locs = edit_identifiers(rig)
     assert locs == ["cheek_light", "cheek_light_2", "_9_shadow"]
     made = [c[2]["name"] for c in cmds.called("spaceLocator")]
     # the rig pivot, then per edit its locator (and its own pivot where it has one)
@@ -421,7 +376,7 @@ def test_maya_script_makes_the_rigs_calls(tmp_path, monkeypatch, drive, interpol
         assert cmds.values[f"{loc}.projection"] == e.projection
         assert cmds.values[f"{loc}.translate"] == keys[0].position
         assert cmds.values[f"{loc}.pivotLocator"] == ("cheek_light_2_pivot" if e.pivot else "maya_rig_pivot")
-        for field, attr in PARAM_ATTRS.items():
+        for field, attr in KEY_ATTRIBUTES.items():
             assert cmds.attrs[loc][attr] == "double"
             assert cmds.values[f"{loc}.{attr}"] == getattr(keys[0], field)
             arr = "key" + attr[0].upper() + attr[1:]
@@ -435,12 +390,12 @@ def test_maya_script_makes_the_rigs_calls(tmp_path, monkeypatch, drive, interpol
             # every key on the translate and every parameter, linear in and out
             for i, axis in enumerate("XYZ"):
                 assert cmds.keys[f"{loc}.translate{axis}"] == [(k.frame, k.position[i], "linear", "linear") for k in keys]
-            for field, attr in PARAM_ATTRS.items():
+            for field, attr in KEY_ATTRIBUTES.items():
                 assert cmds.keys[f"{loc}.{attr}"] == [(k.frame, getattr(k, field), "linear", "linear") for k in keys]
             # Maya's linear curves (held outside the keys) are the rig's frame blend
             for f in [0.0, 1.0, 5.5, 13.0, 20.2, 25.0, 99.0]:
                 want = edit_at_frame(e, f)
-                for field, attr in PARAM_ATTRS.items():
+                for field, attr in KEY_ATTRIBUTES.items():
                     ts, vs = zip(*[(t, v) for t, v, _, _ in cmds.keys[f"{loc}.{attr}"]])
                     assert np.interp(f, ts, vs) == pytest.approx(float(want[field]), rel=1e-12, abs=1e-12)
         else:
@@ -471,7 +426,7 @@ def test_maya_script_makes_the_rigs_calls(tmp_path, monkeypatch, drive, interpol
         assert [c[2]["name"] for c in exprs] == [f"{loc}_keyBlend" for loc in locs]
         for (_, _, kw), loc in zip(exprs, locs):
             text = kw["string"]
-            for attr in ["translateX", "translateZ", *PARAM_ATTRS.values()]:
+            for attr in ["translateX", "translateZ", *KEY_ATTRIBUTES.values()]:
                 assert f"{loc}.{attr} = " in text
             assert f"{root}.lightDirX" in text
             assert (f"{root}.kappa" in text) == (rig.interpolation == "spherical-gaussian")

@@ -19,46 +19,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shadingrig.rigs import Edit, Key, Rig, Toon, kappa_for_keys, validate_rig
+from _support import LIGHTS, MESHES, REPO, around, bpy_python, sample_rig, unit
+from shadingrig.rigs import KEY_SCALARS, Rig, Toon, kappa_for_keys
 from shadingrig.rigs._blend import blend_plan, plan_weights
-from shadingrig.rigs.export import export_rig
-from shadingrig.rigs.export._osl import KEY_SCALARS, MIN_ARRAY, shader_defaults, shader_name, shader_text
-
-REPO = Path(__file__).resolve().parent.parent
-MESHES = REPO / "examples" / "meshes"
+from shadingrig.rigs.export import export_rig, shader_defaults, shader_name, shader_text
+from shadingrig.rigs.export._osl import MIN_ARRAY
 
 
 # ------------------------------------------------------------------ helpers
-def bpy_python() -> str:
-    """The bpy venv's python, or fail (CI) / skip (locally)."""
-    exe = os.environ.get("SHADINGRIG_BPY_PYTHON") or str(REPO / ".venv-bpy" / "bin" / "python")
-    if not Path(exe).exists():
-        msg = f"the bpy venv's python {exe} is missing: run tests/run.sh, which creates it (or set SHADINGRIG_BPY_PYTHON)"
-        if os.environ.get("CI"):
-            pytest.fail(msg)
-        pytest.skip(msg)
-    return exe
-
-
-def unit(v) -> tuple[float, float, float]:
-    v = np.asarray(v, dtype=np.float64)
-    v = v / np.linalg.norm(v)
-    return (float(v[0]), float(v[1]), float(v[2]))
-
-
-LIGHTS = [unit([0.3, 0.8, 0.5]), unit([-0.7, 0.4, 0.4]), unit([0.5, -0.2, 0.8])]
-
-
-def around(axis, deg: float, az: float) -> tuple[float, float, float]:
-    """The direction ``deg`` degrees from ``axis``, at azimuth ``az`` degrees about it."""
-    a = np.asarray(unit(axis))
-    t = np.cross(a, [0.0, 0.0, 1.0] if abs(a[2]) < 0.9 else [1.0, 0.0, 0.0])
-    t /= np.linalg.norm(t)
-    b = np.cross(a, t)
-    th, ph = np.radians(deg), np.radians(az)
-    return unit(np.cos(th) * a + np.sin(th) * (np.cos(ph) * t + np.sin(ph) * b))
-
-
 V2_AXIS = unit([0.25, 0.6, 0.75])
 """The mean direction the v2 test key sets are spread around."""
 V2_KEYS = {
@@ -84,53 +52,17 @@ def make_rig(
     interpolation: str = "linear",
     edit_lights=None,
 ) -> Rig:
-    """A random valid rig around a mesh: locators 0.6 diagonal out, every parameter varied.
-
-    The last edit projects from the light; for ``drive="frame"`` the keys get
-    frames 1, 11, 21, ... in a shuffled order (the shader sorts them).
-    ``edit_lights`` (one list of key lights per edit) overrides ``lights`` and ``n_edits``.
-    """
-    rng = np.random.default_rng(seed)
-    centre = np.asarray(centre, dtype=np.float64)
+    """The shared sample rig (``_support.sample_rig``) around a mesh: ``n_edits`` edits keyed at ``lights``
+    (or one edit per entry of ``edit_lights``), the last projected from the light; for ``drive="frame"``
+    the keys get frames 1, 11, 21, ... in a shuffled order (the shader sorts them)."""
     per_edit = [list(x) for x in edit_lights] if edit_lights is not None else [list(lights)] * n_edits
-    n_edits = len(per_edit)
-    edits = []
-    for i, lights_i in enumerate(per_edit):
-        keys = []
-        frames = rng.permutation(len(lights_i))
-        for j, L in enumerate(lights_i):
-            keys.append(
-                Key(
-                    light=L,
-                    position=tuple(float(c) for c in centre + 0.6 * diagonal * np.asarray(unit(rng.normal(size=3)))),
-                    gain=float(rng.uniform(-1.5, 1.5)),
-                    size=float(rng.uniform(0.1, 0.3)),
-                    rotation=float(rng.uniform(-90, 90)),
-                    bend=float(rng.uniform(-0.3, 0.3)),
-                    bulge=float(rng.uniform(-0.3, 0.3)),
-                    anisotropy=float(rng.uniform(0.0, 0.5)),
-                    sharpness=float(rng.uniform(0.0, 1.0)),
-                    radius=float(diagonal * rng.uniform(0.6, 1.2)),
-                    normal_smoothing=float(rng.uniform(0.0, 1.0)),
-                    frame=float(1 + 10 * frames[j]) if drive == "frame" else None,
-                )
-            )
-        edits.append(
-            Edit(name=f"edit {i}", keys=tuple(keys), projection="light" if (i == n_edits - 1 and i > 0) else "pivot")
-        )
-    rig = Rig(
-        edits=tuple(edits),
-        pivot=tuple(float(c) for c in centre),
-        mesh_path=mesh_path,
-        up=up,  # type: ignore[arg-type]
-        toon=toon or Toon(highlight_threshold=0.6, outline_threshold=0.2),
+    return sample_rig(
+        per_edit, seed=seed, centre=centre, diagonal=diagonal, drive=drive, frames=(1, 10),
+        light_projected=[len(per_edit) - 1] if len(per_edit) > 1 else [],
+        mesh_path=mesh_path, up=up, toon=toon or Toon(highlight_threshold=0.6, outline_threshold=0.2),
         kappa=kappa_for_keys(np.asarray(per_edit[0])) if per_edit and len(per_edit[0]) > 1 else 10.0,
-        interpolation=interpolation,  # type: ignore[arg-type]
-        drive=drive,  # type: ignore[arg-type]
-        name=name,
+        interpolation=interpolation, name=name,
     )
-    validate_rig(rig)
-    return rig
 
 
 def unit_rig(**kw) -> Rig:

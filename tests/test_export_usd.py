@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,72 +17,29 @@ try:
 except ImportError:  # pragma: no cover - usd-core is a test dependency
     missing("usd-core is needed for the USD exporter: run tests/run.sh (pip install 'shadingrig[usd]')")
 
-from shadingrig.rigs import Edit, Key, Rig, Toon, edit_at_frame, kappa_for_keys, validate_rig  # noqa: E402
-from shadingrig.rigs.export import export_rig  # noqa: E402
-from shadingrig.rigs.export._usd import read_usd_rig  # noqa: E402
+from _support import LIGHTS, MESHES, sample_rig, unit  # noqa: E402
+from shadingrig.rigs import Edit, Key, Rig, Toon, edit_at_frame, kappa_for_keys  # noqa: E402
+from shadingrig.rigs.export import export_rig, read_usd_rig  # noqa: E402
 
-from pathlib import Path  # noqa: E402
-
-MESHES = Path(__file__).resolve().parent.parent / "examples" / "meshes"
-
-
-def unit(v) -> tuple[float, float, float]:
-    v = np.asarray(v, dtype=np.float64)
-    v = v / np.linalg.norm(v)
-    return (float(v[0]), float(v[1]), float(v[2]))
-
-
-LIGHTS = [unit([0.3, 0.8, 0.5]), unit([-0.7, 0.4, 0.4]), unit([0.5, -0.2, 0.8])]
 NAMES = ["edit 0", "edit-0", "9 lives", "cheek.L"]  # "edit 0" and "edit-0" both become edit_0
 
 
 def make_rig(mesh, drive: str, seed: int = 0, up: str = "Y", interpolation: str = "linear") -> Rig:
-    rng = np.random.default_rng(seed)
-    edits = []
-    for i, name in enumerate(NAMES):
-        keys = []
-        frames = rng.permutation(len(LIGHTS))
-        for j, L in enumerate(LIGHTS):
-            keys.append(
-                Key(
-                    light=L,
-                    position=tuple(float(c) for c in mesh.centre + 0.6 * mesh.diagonal * np.asarray(unit(rng.normal(size=3)))),
-                    gain=float(rng.uniform(-1.5, 1.5)),
-                    size=float(rng.uniform(0.1, 0.3)),
-                    rotation=float(rng.uniform(-90, 90)),
-                    bend=float(rng.uniform(-0.3, 0.3)),
-                    bulge=float(rng.uniform(-0.3, 0.3)),
-                    anisotropy=float(rng.uniform(0.0, 0.5)),
-                    sharpness=float(rng.uniform(0.0, 1.0)),
-                    radius=float(mesh.diagonal * rng.uniform(0.6, 1.2)),
-                    normal_smoothing=float(rng.uniform(0.0, 1.0)),
-                    frame=float(3 + 7 * frames[j]) if (drive == "frame" or i == 1) else None,
-                )
-            )
-        edits.append(
-            Edit(
-                name=name,
-                keys=tuple(keys),
-                projection="light" if i == 3 else "pivot",
-                pivot=tuple(float(c) for c in mesh.centre + 0.05) if i == 2 else None,
-                locked=i == 0,
-            )
-        )
-    rig = Rig(
-        edits=tuple(edits),
-        pivot=tuple(float(c) for c in mesh.centre),
+    """The shared sample rig (``_support.sample_rig``) on Spot: four edits keyed at LIGHTS, the first
+    locked, the second with frames even when driven by light, the third with its own pivot, the last
+    projected from the light; a toon that casts shadows, a mesh hash and a fit record."""
+    return sample_rig(
+        [LIGHTS] * len(NAMES), seed=seed, names=NAMES, centre=mesh.centre, diagonal=mesh.diagonal,
+        drive=drive, frames=(3, 7), framed=[1], light_projected=[3], pivots={2: mesh.centre + 0.05}, locked=[0],
         mesh_path=str(MESHES / "spot.obj"),
         mesh_sha256="ab" * 32,
-        up=up,  # type: ignore[arg-type]
+        up=up,
         toon=Toon(highlight_threshold=0.6, outline_threshold=None, base_color=(0.9, 0.7, 0.5), cast_shadows=True),
         kappa=kappa_for_keys(np.asarray(LIGHTS)) if interpolation == "spherical-gaussian" else 10.0,
-        interpolation=interpolation,  # type: ignore[arg-type]
-        drive=drive,  # type: ignore[arg-type]
+        interpolation=interpolation,
         name="spot rig",
         fit={"iou": [0.97, 0.98], "note": "seeded"},
     )
-    validate_rig(rig)
-    return rig
 
 
 def validation_errors(path: Path) -> list[str]:
@@ -459,7 +417,7 @@ def test_usd_shader_bound_through_usdshade(tmp_path, spot):
     asset = osl.GetSourceAsset("osl")
     assert asset.path == "./spot_rig.osl"
     resolved = path.parent / asset.path
-    from shadingrig.rigs.export._osl import shader_text
+    from shadingrig.rigs.export import shader_text
 
     assert resolved.read_text() == shader_text(rig)
     assert tuple(osl.GetInput("light_dir").Get()) == pytest.approx(rig.edits[0].keys[0].light, abs=1e-6)

@@ -9,6 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from _support import random_scalars
+from shadingrig.rigs import PARAMETERS
 from shadingrig.render import EditParams, edit_push, field, tones
 from shadingrig.render._model import soft_tones
 
@@ -17,15 +19,21 @@ FWD = np.array([0.0, 0.0, 1.0])
 
 
 # --------------------------------------------------------------- reference
-def ref_push(e: dict, p: np.ndarray, n: np.ndarray, L: np.ndarray, up=UP, fwd=FWD) -> np.ndarray:
-    """MODEL.md "One edit", written again in float64 NumPy, point by point."""
-    out = np.zeros(len(p))
+def ref_frame(e: dict, L: np.ndarray, up=UP, fwd=FWD) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """MODEL.md "One edit", step 1: the edit's frame ``(x, y, z)``, z from the pivot (or along the light)."""
     pe, po = np.asarray(e["position"], float), np.asarray(e["pivot"], float)
     z = L if e["projection"] == 1 else (pe - po) / np.linalg.norm(pe - po)
     a = fwd if abs(up @ z) > 0.999 else up
     x = np.cross(a, z)
     x /= np.linalg.norm(x)
-    y = np.cross(z, x)
+    return x, np.cross(z, x), z
+
+
+def ref_push(e: dict, p: np.ndarray, n: np.ndarray, L: np.ndarray, up=UP, fwd=FWD) -> np.ndarray:
+    """MODEL.md "One edit", written again in float64 NumPy, point by point."""
+    out = np.zeros(len(p))
+    pe, po = np.asarray(e["position"], float), np.asarray(e["pivot"], float)
+    x, y, z = ref_frame(e, L, up, fwd)
     for i in range(len(p)):
         v = pe - p[i]
         if np.linalg.norm(v) == 0:
@@ -65,12 +73,8 @@ def ref_push(e: dict, p: np.ndarray, n: np.ndarray, L: np.ndarray, up=UP, fwd=FW
 
 def ref_hemisphere_t(e: dict, p: np.ndarray, L: np.ndarray) -> np.ndarray:
     """The warp argument ``t`` per point (to stay away from the mask's step)."""
-    pe, po = np.asarray(e["position"], float), np.asarray(e["pivot"], float)
-    z = L if e["projection"] == 1 else (pe - po) / np.linalg.norm(pe - po)
-    a = FWD if abs(UP @ z) > 0.999 else UP
-    x = np.cross(a, z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
+    pe = np.asarray(e["position"], float)
+    x, y, z = ref_frame(e, L)
     d = pe - p
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     dx, dy, dz = d @ x, d @ y, d @ z
@@ -220,20 +224,18 @@ def test_antipode_and_locator_itself_give_zero():
 
 
 # ------------------------------------------------------ random vs reference
+WIDE_RANGES = {**{p.name: (p.low, p.high) for p in PARAMETERS if p.width == 1},
+               "size": (0.05, 1.0), "rotation": (-360.0, 360.0), "radius": (0.5, 6.0)}
+"""Where the random edits draw their scalars, wide, so the reference is checked across MODEL.md's ranges:
+MODEL.md's whole range (the table's) for all but the size (from 0.05), the rotation (two turns) and the
+radius (0.5 to 6 units; the locators lie about 1.5 out)."""
+
+
 def random_edit(rng: np.random.Generator) -> dict:
-    pe = rng.normal(size=3) * 1.5
     return edit(
-        position=pe.tolist(),
+        position=(rng.normal(size=3) * 1.5).tolist(),
         pivot=(rng.normal(size=3) * 0.2).tolist(),
-        gain=float(rng.uniform(-4, 4)),
-        size=float(rng.uniform(0.05, 1.0)),
-        rotation=float(rng.uniform(-360, 360)),
-        bend=float(rng.uniform(-1, 1)),
-        bulge=float(rng.uniform(-1, 1)),
-        anisotropy=float(rng.uniform(0, 0.98)),
-        sharpness=float(rng.uniform(0, 1)),
-        radius=float(rng.uniform(0.5, 6.0)),
-        normal_smoothing=float(rng.uniform(0, 1)),
+        **random_scalars(rng, WIDE_RANGES),
         projection=int(rng.integers(0, 2)),
     )
 

@@ -2,8 +2,8 @@
 
 ``export_blender(rig, out_dir)`` writes into ``out_dir``:
 
-- ``shadingrig_blender.py``: the self-contained add-on (a copy of
-  ``templates/shadingrig_blender.py``; it imports nothing of shadingrig);
+- ``shadingrig_blender.py``: the self-contained add-on (``templates/shadingrig_blender.py`` with its
+  block of parameter constants written from the table, ``_addon_table``; it imports nothing of shadingrig);
 - ``<name>.json``: the rig, every field explicit, its ``mesh.path`` rewritten to
   the copied mesh (relative, so the folder can move);
 - the mesh file, copied under its own name;
@@ -27,9 +27,11 @@ from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
+from .._atomic import write_text_atomic
 from .._errors import ShadingRigError
 from .._rig import Rig
-from . import rig_name
+from ._shared import rig_name
+from ._addon_table import with_table_block
 
 ADDON_NAME = "shadingrig_blender.py"
 """The add-on's file name in the exported folder."""
@@ -52,9 +54,15 @@ CAMERA_SUFFIX = ".camera.json"
 """The camera file beside the exported rig, ``<name>.camera.json`` (the add-on's ``CAMERA_SUFFIX``)."""
 
 
-def addon_source() -> str:
-    """The add-on's source text (the template shipped as package data)."""
+def template_source() -> str:
+    """The add-on's template as shipped (package data): a working add-on on its own."""
     return files("shadingrig.rigs.export").joinpath("templates", ADDON_NAME).read_text(encoding="utf-8")
+
+
+def addon_source() -> str:
+    """The add-on's source text as the exporter writes it: the template with its block of parameter
+    constants generated from the table (``_addon_table.with_table_block``)."""
+    return with_table_block(template_source())
 
 
 def bpy_python(explicit: str | os.PathLike[str] | None = None) -> Path | None:
@@ -129,6 +137,23 @@ def export_blender(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    mesh_src = _obj_mesh(rig)
+    stem = rig_name(rig.replace(name=name) if name else rig, fallback=mesh_src.stem)
+    addon = out / ADDON_NAME
+    write_text_atomic(addon, addon_source())
+    mesh_dst = _copy_mesh(mesh_src, out)
+    rig_json = _write_rig_json(rig, out / f"{stem}.json", mesh_dst)
+    written = [addon, rig_json, mesh_dst]
+    cam = _camera_dict(camera) if camera is not None else job_camera(rig)
+    if cam is not None:
+        written.append(_write_camera(cam, out / f"{stem}{CAMERA_SUFFIX}"))
+    if build_blend:
+        written.append(build_blend_file(rig_json, out / f"{stem}.blend", python=python, timeout=timeout))
+    return written
+
+
+def _obj_mesh(rig: Rig) -> Path:
+    """The rig's mesh file, which the add-on reads: it must be named, exist and be an OBJ."""
     if rig.mesh_path is None:
         raise ShadingRigError("the rig names no mesh: the Blender export copies the mesh next to the rig; set mesh.path")
     mesh_src = Path(rig.mesh_path)
@@ -138,31 +163,28 @@ def export_blender(
         raise ShadingRigError(
             f"{mesh_src}: the Blender add-on reads OBJ meshes; convert the mesh to .obj (and refit on it)"
         )
-    stem = rig_name(rig.replace(name=name) if name else rig, fallback=mesh_src.stem)
+    return mesh_src
 
-    addon = out / ADDON_NAME
-    addon.write_text(addon_source(), encoding="utf-8")
 
+def _copy_mesh(mesh_src: Path, out: Path) -> Path:
+    """The mesh copied into ``out`` under its own name (left alone where it already is that file)."""
     mesh_dst = out / mesh_src.name
     if not (mesh_dst.exists() and os.path.samefile(mesh_src, mesh_dst)):
         shutil.copyfile(mesh_src, mesh_dst)
+    return mesh_dst
 
-    data = rig.to_dict(base_dir=out)
-    data["mesh"]["path"] = mesh_dst.name
-    rig_json = out / f"{stem}.json"
-    tmp = rig_json.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    os.replace(tmp, rig_json)
 
-    written = [addon, rig_json, mesh_dst]
-    cam = _camera_dict(camera) if camera is not None else job_camera(rig)
-    if cam is not None:
-        from .._atomic import write_text_atomic
+def _write_rig_json(rig: Rig, rig_json: Path, mesh: Path) -> Path:
+    """The rig, every field explicit, as ``rig_json``, its mesh path the copy beside it (relative, so
+    the folder can move)."""
+    data = rig.to_dict(base_dir=rig_json.parent)
+    data["mesh"]["path"] = mesh.name
+    return write_text_atomic(rig_json, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
-        written.append(write_text_atomic(out / f"{stem}{CAMERA_SUFFIX}", json.dumps(cam, indent=2) + "\n"))
-    if build_blend:
-        written.append(build_blend_file(rig_json, out / f"{stem}.blend", python=python, timeout=timeout))
-    return written
+
+def _write_camera(cam: dict[str, Any], path: Path) -> Path:
+    """The scene camera's file, ``<name>.camera.json`` (the add-on's ``CAMERA_SUFFIX``)."""
+    return write_text_atomic(path, json.dumps(cam, indent=2) + "\n")
 
 
 def run_addon(args: list[str], python: str | os.PathLike[str] | None = None, addon: Path | None = None,

@@ -45,50 +45,14 @@ from typing import Any
 
 from .._errors import ShadingRigError
 from .._rig import Rig
-from . import key_blend_plan, rig_name, safe_identifier, unique_identifiers
+from ._shared import KEY_ATTRIBUTES, TOON_ATTRIBUTES, edit_identifiers, key_blend_plan, rig_name
 from ._osl import export_osl, shader_name
-
-PARAM_ATTRS: dict[str, str] = {
-    "gain": "gain",
-    "size": "size",
-    "rotation": "rotation",
-    "bend": "bend",
-    "bulge": "bulge",
-    "anisotropy": "anisotropy",
-    "sharpness": "sharpness",
-    "radius": "radius",
-    "normal_smoothing": "normalSmoothing",
-}
-"""Key parameter → the edit locator's attribute (``position`` is the locator's translate)."""
-
-TOON_ATTRS: dict[str, str] = {
-    "shadow_threshold": "shadowThreshold",
-    "highlight_threshold": "highlightThreshold",
-    "outline_threshold": "outlineThreshold",
-    "cast_shadows": "castShadows",
-    "base_color": "baseColor",
-    "shade_intensity": "shadeIntensity",
-    "highlight_intensity": "highlightIntensity",
-    "outline_color": "outlineColor",
-}
-"""Toon field → the group's attribute (an off threshold: ``useHighlight`` / ``useOutline`` = False)."""
-
-
-def maya_name(name: str) -> str:
-    """``name`` made a valid Maya node name (letters, digits, ``_``; not starting with a digit)."""
-    return safe_identifier(name)
-
-
-def locator_names(rig: Rig) -> list[str]:
-    """Unique Maya node names for the rig's edits, in order (``_2``, ``_3``, ... on clashes)."""
-    return unique_identifiers([e.name for e in rig.edits])
-
 
 def rig_data(rig: Rig, osl_path: Path | None) -> dict[str, Any]:
     """The plain data the script embeds (what the rig implies for Maya)."""
     t = rig.toon
     edits = []
-    for e, loc in zip(rig.edits, locator_names(rig)):
+    for e, loc in zip(rig.edits, edit_identifiers(rig)):
         keys = sorted(e.keys, key=lambda k: k.frame) if rig.drive == "frame" else list(e.keys)  # type: ignore[arg-type, return-value]
         blend = None
         if rig.drive == "light" and rig.interpolation == "linear":
@@ -105,7 +69,7 @@ def rig_data(rig: Rig, osl_path: Path | None) -> dict[str, Any]:
                         "light": list(k.light),
                         "position": list(k.position),
                         "frame": k.frame,
-                        **{name: float(getattr(k, name)) for name in PARAM_ATTRS},
+                        **{name: float(getattr(k, name)) for name in KEY_ATTRIBUTES},
                     }
                     for k in keys
                 ],
@@ -612,8 +576,8 @@ def script_text(rig: Rig, osl_path: Path | None, *, mesh_node: str | None = None
         "@RIG@": pprint.pformat(rig_data(rig, osl_path), indent=1, width=110, sort_dicts=False),
         "@MESH_NODE@": repr(mesh_node),
         "@HOOK@": repr(bool(hook_renderman)),
-        "@PARAMS@": pprint.pformat(PARAM_ATTRS, sort_dicts=False),
-        "@TOON@": pprint.pformat(TOON_ATTRS, sort_dicts=False),
+        "@PARAMS@": pprint.pformat(KEY_ATTRIBUTES, sort_dicts=False),  # the table's names, written into the script
+        "@TOON@": pprint.pformat(TOON_ATTRIBUTES, sort_dicts=False),  # an off threshold: useHighlight/useOutline
     }
     text = _SCRIPT
     for k, v in subs.items():

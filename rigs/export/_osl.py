@@ -52,11 +52,13 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from .._parameters import KEY_SCALARS
 from .._rig import Edit, Key, Rig
-from . import key_blend_plan, rig_name, unique_identifiers
+from ._shared import edit_identifiers, key_blend_plan, rig_name
 
 OSL_KEYWORDS = frozenset(
     """and break closure color continue do else emit float for if illuminance illuminate int matrix
@@ -66,19 +68,6 @@ OSL_KEYWORDS = frozenset(
     virtual volatile""".split()
 )
 """OSL's reserved words, which a shader name must not be."""
-
-KEY_SCALARS: tuple[str, ...] = (
-    "gain",
-    "size",
-    "rotation",
-    "bend",
-    "bulge",
-    "anisotropy",
-    "sharpness",
-    "radius",
-    "normal_smoothing",
-)
-"""The per-key scalar parameters, each a ``float key_<name>[]`` array of the shader."""
 
 MIN_ARRAY = 2
 """Arrays of the shader hold at least this many entries (see the module doc)."""
@@ -518,111 +507,144 @@ _BLEND_FRAME = r"""        // keys linear in frame (sorted by frame), held befor
 
 
 def shader_text(rig: Rig) -> str:
-    """The OSL source of ``rig``'s shader (see the module doc)."""
+    """The OSL source of ``rig``'s shader (see the module doc): a header, the edit's maths (``_BODY``)
+    and the shader, its slots filled with the rig's numbers."""
     d = shader_defaults(rig)
-    n_edits = len(rig.edits)
-    n_keys = len(d["key_frame"])
-    if rig.drive == "frame":
-        drive_param = (
-            f"    float frame = {_num(d['frame'])}\n"
-            '        [[ string help = "Frame number the keys are interpolated at (linear, held outside the keys)" ]],'
-        )
-        blend = _BLEND_FRAME.replace(
-            "@LERP@",
-            "\n".join(
-                f"        float P_{nm} = wa * key_{nm}[ka] + wb * key_{nm}[kb];" for nm in KEY_SCALARS
-            ),
-        )
-    elif uses_linear_blend(rig):
-        drive_param = ""
-        blend = _BLEND_LINEAR.replace(
-            "@ZERO@", "\n".join(f"        float P_{nm} = 0.0;" for nm in KEY_SCALARS)
-        ).replace("@ACCUM@", "\n".join(f"            P_{nm} += wk * key_{nm}[k];" for nm in KEY_SCALARS))
-    else:
-        drive_param = (
-            f"    float kappa = {_num(d['kappa'])}\n"
-            '        [[ string help = "Key-blend sharpness: w_k = exp(kappa (L . L_k - 1)), normalised" ]],'
-        )
-        blend = (
-            _BLEND_LIGHT.replace("@ZERO@", "\n".join(f"        float P_{nm} = 0.0;" for nm in KEY_SCALARS))
-            .replace("@ACCUM@", "\n".join(f"            P_{nm} += w * key_{nm}[k];" for nm in KEY_SCALARS))
-            .replace("@DIVIDE@", "\n".join(f"        P_{nm} /= wsum;" for nm in KEY_SCALARS))
-        )
-    key_scalar_params = "\n".join(
-        f"    float key_{nm}[{_size(n_keys)}] = {_farray(d['key_' + nm])}," for nm in KEY_SCALARS
-    )
-    blend_params = ""
-    if uses_linear_blend(rig):
-        n_tri = sum(d["edit_tri_count"])
-        n_seg = sum(d["edit_seg_count"])
-        blend_params = (
-            "    // the linear blend's plan per edit (rigs._blend.blend_plan of the key lights)\n"
-            f"    float edit_blend_centre[{_size(3 * n_edits)}] = {_farray(d['edit_blend_centre'])},\n"
-            f"    float key_point[{_size(3 * n_keys)}] = {_farray(d['key_point'])},\n"
-            f"    int edit_tri_start[{_size(n_edits)}] = {_iarray(d['edit_tri_start'])},\n"
-            f"    int edit_tri_count[{_size(n_edits)}] = {_iarray(d['edit_tri_count'])},\n"
-            f"    int tri_keys[{_size(3 * n_tri)}] = {_iarray(d['tri_keys'])},\n"
-            f"    float tri_inverse[{_size(9 * n_tri)}] = {_farray(d['tri_inverse'])},\n"
-            f"    int edit_seg_start[{_size(n_edits)}] = {_iarray(d['edit_seg_start'])},\n"
-            f"    int edit_seg_count[{_size(n_edits)}] = {_iarray(d['edit_seg_count'])},\n"
-            f"    int seg_keys[{_size(2 * n_seg)}] = {_iarray(d['seg_keys'])},\n"
-        )
-    up = rig.up_axis
-    fwd = (0.0, 0.0, 1.0) if rig.up == "Y" else (0.0, -1.0, 0.0)
-    subs = {
+    n_edits, n_keys = len(rig.edits), len(d["key_frame"])
+    shader = _fill(_SHADER, {
         "@NAME@": shader_name(rig),
         "@LIGHT_DIR@": _vec(d["light_dir"]),
-        "@DRIVE_PARAM@": drive_param,
-        "@SHADOW_THRESHOLD@": _num(d["shadow_threshold"]),
-        "@USE_HIGHLIGHT@": str(d["use_highlight"]),
-        "@HIGHLIGHT_THRESHOLD@": _num(d["highlight_threshold"]),
-        "@USE_OUTLINE@": str(d["use_outline"]),
-        "@OUTLINE_THRESHOLD@": _num(d["outline_threshold"]),
-        "@BASE_COLOR@": _col(d["base_color"]),
-        "@SHADE_INTENSITY@": _num(d["shade_intensity"]),
-        "@HIGHLIGHT_INTENSITY@": _num(d["highlight_intensity"]),
-        "@OUTLINE_COLOR@": _col(d["outline_color"]),
-        "@SHADOW_PARAMS@": (
-            '    int cast_shadows = 1 [[ string widget = "checkBox", string help = "D = -1 where a ray towards the light is blocked" ]],\n'
-            f"    float shadow_bias = {_num(d['shadow_bias'])}\n"
-            '        [[ string help = "Shadow rays start this far (mesh units) off the surface, on the camera side" ]],\n'
-            if d["cast_shadows"]
-            else ""
-        ),
+        "@DRIVE_PARAM@": _drive_param(rig, d),
+        **_default_slots(d, _TOON_FORMATS),
+        "@SHADOW_PARAMS@": _shadow_params(d),
         "@SHADOW_CODE@": _SHADOW_CODE if d["cast_shadows"] else "",
-        "@E@": str(_size(n_edits)),
-        "@E3@": str(_size(3 * n_edits)),
-        "@K@": str(_size(n_keys)),
-        "@K3@": str(_size(3 * n_keys)),
-        "@EDIT_KEY_START@": _iarray(d["edit_key_start"]),
-        "@EDIT_KEY_COUNT@": _iarray(d["edit_key_count"]),
-        "@EDIT_PROJECTION@": _iarray(d["edit_projection"]),
-        "@EDIT_PIVOT@": _farray(d["edit_pivot"]),
-        "@KEY_LIGHT@": _farray(d["key_light"]),
-        "@KEY_FRAME@": _farray(d["key_frame"]),
-        "@KEY_POSITION@": _farray(d["key_position"]),
-        "@KEY_SCALAR_PARAMS@": key_scalar_params,
-        "@BLEND_PARAMS@": blend_params,
-        "@UP@": _vec(up),
-        "@FWD@": _vec(fwd),
-        "@BLEND@": blend,
-    }
-    shader = _SHADER
-    for k, v in subs.items():
-        shader = shader.replace(k, v)
-    body = _BODY.replace("@NUM_EDITS@", str(n_edits)).replace("@NUM_KEYS@", str(_size(n_keys)))
-    header = (
-        f"// {shader_name(rig)}.osl: Shading Rig {shader_name(rig)} as an OSL surface shader.\n"
-        "// Generated by shadingrig from the rig file; computes MODEL.md version 2 (drive: "
-        f"{rig.drive}" + (f", blend {rig.interpolation}" if rig.drive == "light" else "")
-        + f", {n_edits} edit(s), {n_keys} key(s), up {rig.up}).\n"
-        "// Position and normal are taken in object space (rig space); light_dir is a parameter.\n"
-        "// Outputs: Cout (toon colour), tone (0 shadow, 1 lit, 2 highlight, 3 outline), field (S).\n"
-        "// Edits, in order: " + (", ".join(unique_identifiers([e.name for e in rig.edits])) or "(none)") + "\n"
-    )
-    text = header + body + shader
+        **_array_sizes(n_edits, n_keys),
+        **_default_slots(d, _EDIT_FORMATS),
+        "@KEY_SCALAR_PARAMS@": "\n".join(
+            f"    float key_{nm}[{_size(n_keys)}] = {_farray(d['key_' + nm])}," for nm in KEY_SCALARS
+        ),
+        "@BLEND_PARAMS@": _blend_params(d, n_edits, n_keys) if uses_linear_blend(rig) else "",
+        "@UP@": _vec(rig.up_axis),
+        "@FWD@": _vec((0.0, 0.0, 1.0) if rig.up == "Y" else (0.0, -1.0, 0.0)),  # step 1: the fallback where z is along up
+        "@BLEND@": _blend_code(rig),
+    })
+    body = _fill(_BODY, {"@NUM_EDITS@": str(n_edits), "@NUM_KEYS@": str(_size(n_keys))})
+    text = _header(rig, n_edits, n_keys) + body + shader
+    # every slot filled: an '@' left outside the string literals is a slot the code above missed
     assert "@" not in re.sub(r'"[^"]*"', "", text), "unfilled template slot"
     return text
+
+
+def _fill(template: str, slots: dict[str, str]) -> str:
+    """``template`` with each ``@SLOT@`` replaced by its text, in order."""
+    for slot, text in slots.items():
+        template = template.replace(slot, text)
+    return template
+
+
+def _float_param(name: str, value: float, help_text: str) -> str:
+    """One ``float`` shader parameter with its help string (no trailing newline)."""
+    return f"    float {name} = {_num(value)}\n        [[ string help = \"{help_text}\" ]],"
+
+
+def _drive_param(rig: Rig, d: dict[str, Any]) -> str:
+    """The parameter that drives the key blend besides the light: ``frame`` (frame drive), ``kappa``
+    (the spherical-Gaussian blend), none for the linear blend (its plan is in ``_blend_params``)."""
+    if rig.drive == "frame":
+        return _float_param(
+            "frame", d["frame"], "Frame number the keys are interpolated at (linear, held outside the keys)"
+        )
+    if uses_linear_blend(rig):
+        return ""
+    return _float_param("kappa", d["kappa"], "Key-blend sharpness: w_k = exp(kappa (L . L_k - 1)), normalised")
+
+
+def _blend_code(rig: Rig) -> str:
+    """The shader's loop body that blends one edit's keys into ``pe`` and ``P_<parameter>``: linear in
+    frame, MODEL.md version 2's linear blend over light, or version 1's spherical-Gaussian one.
+    One line per key scalar, so the table's ``KEY_SCALARS`` name every blended parameter."""
+    def lines(fmt: str) -> str:
+        return "\n".join(fmt.format(nm=nm) for nm in KEY_SCALARS)
+
+    if rig.drive == "frame":
+        return _fill(_BLEND_FRAME, {"@LERP@": lines("        float P_{nm} = wa * key_{nm}[ka] + wb * key_{nm}[kb];")})
+    zero = lines("        float P_{nm} = 0.0;")
+    if uses_linear_blend(rig):
+        return _fill(_BLEND_LINEAR, {"@ZERO@": zero, "@ACCUM@": lines("            P_{nm} += wk * key_{nm}[k];")})
+    return _fill(_BLEND_LIGHT, {
+        "@ZERO@": zero,
+        "@ACCUM@": lines("            P_{nm} += w * key_{nm}[k];"),
+        "@DIVIDE@": lines("        P_{nm} /= wsum;"),
+    })
+
+
+def _shadow_params(d: dict[str, Any]) -> str:
+    """``cast_shadows`` and ``shadow_bias``, only for a rig that casts shadows (they need ``trace()``)."""
+    if not d["cast_shadows"]:
+        return ""
+    return (
+        '    int cast_shadows = 1 [[ string widget = "checkBox", string help = "D = -1 where a ray towards the light is blocked" ]],\n'
+        + _float_param("shadow_bias", d["shadow_bias"],
+                       "Shadow rays start this far (mesh units) off the surface, on the camera side") + "\n"
+    )
+
+
+def _default_slots(d: dict[str, Any], formats: dict[str, Callable[[Any], str]]) -> dict[str, str]:
+    """The slot of each parameter in ``formats`` (its name upper-cased, ``@BASE_COLOR@``) → its default in
+    ``d``, written by its format."""
+    return {f"@{name.upper()}@": fmt(d[name]) for name, fmt in formats.items()}
+
+
+_TOON_FORMATS: dict[str, Callable[[Any], str]] = {
+    "shadow_threshold": _num, "use_highlight": str, "highlight_threshold": _num, "use_outline": str,
+    "outline_threshold": _num, "base_color": _col, "shade_intensity": _num, "highlight_intensity": _num,
+    "outline_color": _col,
+}
+"""The toon block's parameters and how their defaults are written."""
+
+_EDIT_FORMATS: dict[str, Callable[[Any], str]] = {
+    "edit_key_start": _iarray, "edit_key_count": _iarray, "edit_projection": _iarray, "edit_pivot": _farray,
+    "key_light": _farray, "key_frame": _farray, "key_position": _farray,
+}
+"""The per-edit and per-key arrays but the key scalars (``@KEY_SCALAR_PARAMS@``) and how they are written."""
+
+
+def _array_sizes(n_edits: int, n_keys: int) -> dict[str, str]:
+    """The arrays' padded sizes: per edit, 3 per edit, per key, 3 per key."""
+    return {"@E@": str(_size(n_edits)), "@E3@": str(_size(3 * n_edits)),
+            "@K@": str(_size(n_keys)), "@K3@": str(_size(3 * n_keys))}
+
+
+def _blend_params(d: dict[str, Any], n_edits: int, n_keys: int) -> str:
+    """The linear blend's plan as shader parameters (``blend_defaults``), one array a line."""
+    n_tri, n_seg = sum(d["edit_tri_count"]), sum(d["edit_seg_count"])
+    return (
+        "    // the linear blend's plan per edit (rigs._blend.blend_plan of the key lights)\n"
+        f"    float edit_blend_centre[{_size(3 * n_edits)}] = {_farray(d['edit_blend_centre'])},\n"
+        f"    float key_point[{_size(3 * n_keys)}] = {_farray(d['key_point'])},\n"
+        f"    int edit_tri_start[{_size(n_edits)}] = {_iarray(d['edit_tri_start'])},\n"
+        f"    int edit_tri_count[{_size(n_edits)}] = {_iarray(d['edit_tri_count'])},\n"
+        f"    int tri_keys[{_size(3 * n_tri)}] = {_iarray(d['tri_keys'])},\n"
+        f"    float tri_inverse[{_size(9 * n_tri)}] = {_farray(d['tri_inverse'])},\n"
+        f"    int edit_seg_start[{_size(n_edits)}] = {_iarray(d['edit_seg_start'])},\n"
+        f"    int edit_seg_count[{_size(n_edits)}] = {_iarray(d['edit_seg_count'])},\n"
+        f"    int seg_keys[{_size(2 * n_seg)}] = {_iarray(d['seg_keys'])},\n"
+    )
+
+
+def _header(rig: Rig, n_edits: int, n_keys: int) -> str:
+    """The file's opening comment: what the shader is, what it computes and its edits, in order."""
+    name = shader_name(rig)
+    blend = f", blend {rig.interpolation}" if rig.drive == "light" else ""
+    edits = ", ".join(edit_identifiers(rig)) or "(none)"
+    return (
+        f"// {name}.osl: Shading Rig {name} as an OSL surface shader.\n"
+        "// Generated by shadingrig from the rig file; computes MODEL.md version 2 (drive: "
+        f"{rig.drive}{blend}, {n_edits} edit(s), {n_keys} key(s), up {rig.up}).\n"
+        "// Position and normal are taken in object space (rig space); light_dir is a parameter.\n"
+        "// Outputs: Cout (toon colour), tone (0 shadow, 1 lit, 2 highlight, 3 outline), field (S).\n"
+        f"// Edits, in order: {edits}\n"
+    )
 
 
 def export_osl(rig: Rig, out_dir: str | Path, **options: Any) -> list[Path]:

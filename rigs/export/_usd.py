@@ -60,25 +60,11 @@ from typing import Any
 
 from .._errors import ShadingRigError
 from .._rig import FORMAT, INTERPOLATIONS, SUPPORTED_VERSIONS, UNITS, VERSION, Edit, Key, Rig, Toon
-from . import rig_name
-from . import safe_identifier, unique_identifiers
+from .._schema import toon_from_dict, validate_rig
+from ._shared import KEY_ATTRIBUTES, TOON_ATTRIBUTES, edit_identifiers, rig_name
 from ._numbers import tidy, tidy_all, tidy_json
 
 NS = "shadingRig"
-
-SCALARS: dict[str, str] = {
-    "gain": "gain",
-    "size": "size",
-    "rotation": "rotation",
-    "bend": "bend",
-    "bulge": "bulge",
-    "anisotropy": "anisotropy",
-    "sharpness": "sharpness",
-    "radius": "radius",
-    "normal_smoothing": "normalSmoothing",
-}
-"""Key parameter → attribute base name (``shadingRig:<name>``)."""
-
 
 GIZMO_SCALE = 0.03
 """A locator gizmo's radius in mesh bounding-box diagonals (the key radius stands in without a mesh)."""
@@ -112,16 +98,6 @@ def _relative_paths(obj: Any, base: Path) -> Any:
     return obj
 
 
-def prim_name(name: str) -> str:
-    """``name`` made a valid USD prim name (letters, digits, ``_``; not starting with a digit)."""
-    return safe_identifier(name)
-
-
-def edit_prim_names(rig: Rig) -> list[str]:
-    """Unique USD prim names for the rig's edits, in order (``_2``, ``_3``, ... on clashes)."""
-    return unique_identifiers([e.name for e in rig.edits])
-
-
 def _attr(prim, name: str, type_name, value=None):
     a = prim.CreateAttribute(f"{NS}:{name}", type_name, custom=True)
     if value is not None:
@@ -149,7 +125,7 @@ def export_usd(
     **Options:**
 
     - ``mesh``: a mesh with ``vertices``, ``faces``, ``normals`` (e.g.
-      ``shadingrig.render.load_mesh``'s); default: read ``rig.mesh_path``.
+      ``shadingrig.rigs.load_mesh``'s); default: read ``rig.mesh_path``.
     - ``include_mesh``: write the ``UsdGeomMesh`` (default ``True``); without a
       mesh path and without ``mesh`` it is left out (and so is the material binding).
 
@@ -157,19 +133,47 @@ def export_usd(
     """
     if options:
         raise ShadingRigError(f"export usd: unknown option(s) {', '.join(sorted(options))}; it takes mesh=, include_mesh=")
-    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
-    from pxr import Kind, UsdShade
-
+    _check_key_frames(rig)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{rig_name(rig)}.usda"
-    if rig.drive == "frame":
-        for e in rig.edits:
-            frames = [k.frame for k in e.keys]
-            if any(f is None for f in frames):
-                raise ShadingRigError(f"edit {e.name!r}: every key needs a frame in a rig driven by frame")
-            if len(set(frames)) != len(frames):
-                raise ShadingRigError(f"edit {e.name!r}: two keys share a frame; USD time samples need distinct frames")
+    stage, root_path = _rig_stage(rig)
+    root = stage.GetPrimAtPath(root_path)
+    _write_rig_attributes(root, rig, out.resolve())
+    _write_toon(root, rig.toon)
+    mesh_prim, diagonal = _write_mesh(stage, root_path, rig, mesh) if include_mesh else (None, None)
+    _write_edits(stage, root_path, rig, diagonal)
+
+    # the shader the material points at is written beside the layer, so the layer names it relatively
+    from ._osl import export_osl, shader_defaults
+
+    (osl_path,) = export_osl(rig, out)
+    _material(stage, rig, root_path, mesh_prim, osl_path, shader_defaults(rig))
+    stage.GetRootLayer().documentation = (
+        f"Shading Rig {rig.name or rig_name(rig)!r} (MODEL.md version {VERSION}), written by shadingrig"
+    )
+    from .._atomic import write_text_atomic
+
+    path = write_text_atomic(out / f"{rig_name(rig)}.usda", stage.GetRootLayer().ExportToString())
+    return [path, osl_path]
+
+
+def _check_key_frames(rig: Rig) -> None:
+    """A rig driven by frame becomes time samples: every key needs a frame, and no two of an edit the same."""
+    if rig.drive != "frame":
+        return
+    for e in rig.edits:
+        frames = [k.frame for k in e.keys]
+        if any(f is None for f in frames):
+            raise ShadingRigError(f"edit {e.name!r}: every key needs a frame in a rig driven by frame")
+        if len(set(frames)) != len(frames):
+            raise ShadingRigError(f"edit {e.name!r}: two keys share a frame; USD time samples need distinct frames")
+
+
+def _rig_stage(rig: Rig):
+    """A new in-memory stage with the rig's up axis and units, and its root ``/<Rig>`` (Xform, the
+    default prim, kind ``component``). **Returns:** ``(stage, root path)``."""
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+    from pxr import Kind
 
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if rig.up == "Y" else UsdGeom.Tokens.z)
@@ -178,12 +182,19 @@ def export_usd(
     root = UsdGeom.Xform.Define(stage, root_path).GetPrim()
     stage.SetDefaultPrim(root)
     Usd.ModelAPI(root).SetKind(Kind.Tokens.component)
+    return stage, root_path
+
+
+def _write_rig_attributes(root, rig: Rig, out: Path) -> None:
+    """The root's ``shadingRig:`` attributes but the toon: format, version, names, pivot, drive, blend,
+    mesh (its path relative to the layer's folder ``out``) and the fit record."""
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
     T = Sdf.ValueTypeNames
     _attr(root, "format", T.String, FORMAT)
     _attr(root, "version", T.Int, VERSION)
     if rig.name is not None:
         _attr(root, "name", T.String, rig.name)
-    if rig.units is not None:
+    if rig.units is not None:  # only where the rig names them: metersPerUnit carries the scale either way
         _attr(root, "units", T.Token, rig.units)
     _attr(root, "up", T.Token, rig.up)
     _attr(root, "pivot", T.Double3, _v(Gf, rig.pivot))
@@ -194,14 +205,19 @@ def export_usd(
     if rig.mesh_path is not None:
         mp = rig.mesh_path
         if os.path.isabs(mp):
-            mp = os.path.relpath(mp, out.resolve())
+            mp = os.path.relpath(mp, out)
         _attr(root, "meshPath", T.Asset, Sdf.AssetPath(Path(mp).as_posix()))
     if rig.mesh_sha256 is not None:
         _attr(root, "meshSha256", T.String, rig.mesh_sha256)
     if rig.fit is not None:
-        record = _relative_paths(tidy_json(rig.to_dict()["fit"]), out.resolve())
+        record = _relative_paths(tidy_json(rig.to_dict()["fit"]), out)
         _attr(root, "fitJson", T.String, json.dumps(record, sort_keys=True))
-    t = rig.toon
+
+
+def _write_toon(root, t: Toon) -> None:
+    """The root's ``shadingRig:toon:`` attributes; an off threshold is declared but left unauthored."""
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+    T = Sdf.ValueTypeNames
     _attr(root, "toon:shadowThreshold", T.Double, tidy(t.shadow_threshold))
     hi = _attr(root, "toon:highlightThreshold", T.Double)
     if t.highlight_threshold is not None:
@@ -215,35 +231,45 @@ def export_usd(
     _attr(root, "toon:highlightIntensity", T.Double, tidy(t.highlight_intensity))
     _attr(root, "toon:outlineColor", T.Color3d, _v(Gf, t.outline_color))
 
+
+def _write_mesh(stage, root_path, rig: Rig, mesh: Any):
+    """``/<Rig>/Mesh`` from ``mesh`` or the rig's mesh file, where there is one.
+
+    **Returns:** ``(mesh prim, bounding-box diagonal)``, ``(None, None)`` without a mesh.
+    """
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
     import numpy as np
 
-    mesh_prim = None
-    diagonal = None
-    if include_mesh:
-        arrays = _load_mesh_arrays(rig, mesh)
-        if arrays is not None:
-            v = np.ascontiguousarray(arrays[0], dtype=np.float32).reshape(-1, 3)
-            f = np.ascontiguousarray(arrays[1], dtype=np.int32).reshape(-1, 3)
-            n = np.ascontiguousarray(arrays[2], dtype=np.float32).reshape(-1, 3)
-            m = UsdGeom.Mesh.Define(stage, root_path.AppendChild("Mesh"))
-            m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(v))
-            m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(f), 3, dtype=np.int32)))
-            m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(f.reshape(-1)))
-            m.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(n))
-            m.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
-            m.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-            m.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
-            m.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([v.min(axis=0), v.max(axis=0)])))
-            mesh_prim = m.GetPrim()
-            diagonal = float(np.linalg.norm(v.max(axis=0).astype(np.float64) - v.min(axis=0)))
+    arrays = _load_mesh_arrays(rig, mesh)
+    if arrays is None:
+        return None, None
+    # USD's points and normals are float3 (float32); every other number of the layer is a double
+    v = np.ascontiguousarray(arrays[0], dtype=np.float32).reshape(-1, 3)
+    f = np.ascontiguousarray(arrays[1], dtype=np.int32).reshape(-1, 3)
+    n = np.ascontiguousarray(arrays[2], dtype=np.float32).reshape(-1, 3)
+    m = UsdGeom.Mesh.Define(stage, root_path.AppendChild("Mesh"))
+    m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(v))
+    m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(f), 3, dtype=np.int32)))
+    m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(f.reshape(-1)))
+    m.CreateNormalsAttr(Vt.Vec3fArray.FromNumpy(n))
+    m.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+    m.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)  # a render mesh as the rig sees it, not a cage
+    m.CreateOrientationAttr(UsdGeom.Tokens.rightHanded)
+    m.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(np.stack([v.min(axis=0), v.max(axis=0)])))
+    return m.GetPrim(), float(np.linalg.norm(v.max(axis=0).astype(np.float64) - v.min(axis=0)))
 
+
+def _write_edits(stage, root_path, rig: Rig, diagonal: float | None) -> None:
+    """``/<Rig>/Edits`` and an Xform per edit with its keys and guides; for a rig driven by frame,
+    the stage's time range is the keys' frames."""
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+    T = Sdf.ValueTypeNames
     edits_path = root_path.AppendChild("Edits")
     UsdGeom.Scope.Define(stage, edits_path)
-    frames_all: list[float] = []
-    for e, pname in zip(rig.edits, edit_prim_names(rig)):
+    for e, pname in zip(rig.edits, edit_identifiers(rig)):
         x = UsdGeom.Xform.Define(stage, edits_path.AppendChild(pname))
         prim = x.GetPrim()
-        _attr(prim, "name", T.String, e.name)
+        _attr(prim, "name", T.String, e.name)  # the prim name is identifier-safe; the user's name is data
         _attr(prim, "projection", T.Token, e.projection)
         if e.pivot is not None:
             _attr(prim, "pivot", T.Double3, _v(Gf, e.pivot))
@@ -251,47 +277,46 @@ def export_usd(
             _attr(prim, "locked", T.Bool, True)
         translate = x.AddTranslateOp(UsdGeom.XformOp.PrecisionDouble)
         if rig.drive == "frame":
-            light = _attr(prim, "light", T.Vector3d)
-            attrs = {k: _attr(prim, a, T.Double) for k, a in SCALARS.items()}
-            _attr(prim, "keyFrames", T.DoubleArray, Vt.DoubleArray(tidy_all(float(k.frame) for k in e.keys)))  # type: ignore[arg-type]
-            for key in e.keys:
-                tc = Usd.TimeCode(tidy(key.frame))  # type: ignore[arg-type]
-                frames_all.append(tidy(key.frame))  # type: ignore[arg-type]
-                translate.Set(_v(Gf, key.position), tc)
-                light.Set(_v(Gf, key.light), tc)
-                for k, a in attrs.items():
-                    a.Set(tidy(getattr(key, k)), tc)
+            _write_frame_keys(prim, translate, e)
         else:
-            translate.Set(_v(Gf, e.keys[0].position))
-            _attr(prim, "keyLights", T.Vector3dArray, Vt.Vec3dArray([_v(Gf, k.light) for k in e.keys]))
-            _attr(prim, "keyPositions", T.Double3Array, Vt.Vec3dArray([_v(Gf, k.position) for k in e.keys]))
-            for k, a in SCALARS.items():
-                _attr(prim, a, T.DoubleArray, Vt.DoubleArray(tidy_all(getattr(key, k) for key in e.keys)))
-            if any(k.frame is not None for k in e.keys):
-                _attr(
-                    prim,
-                    "keyFrames",
-                    T.DoubleArray,
-                    Vt.DoubleArray([tidy(k.frame) if k.frame is not None else math.nan for k in e.keys]),
-                )
+            _write_light_keys(prim, translate, e)
         _gizmo(stage, rig, e, prim.GetPath(), diagonal)
-    if frames_all:
-        stage.SetStartTimeCode(min(frames_all))
-        stage.SetEndTimeCode(max(frames_all))
+    if rig.drive == "frame" and rig.edits:
+        frames = [tidy(k.frame) for e in rig.edits for k in e.keys]  # type: ignore[arg-type]
+        stage.SetStartTimeCode(min(frames))
+        stage.SetEndTimeCode(max(frames))
 
-    from ._osl import export_osl, shader_defaults
 
-    (osl_path,) = export_osl(rig, out)
-    _material(stage, rig, root_path, mesh_prim, osl_path, shader_defaults(rig))
+def _write_frame_keys(prim, translate, e: Edit) -> None:
+    """Frame drive: each key a time sample, at its frame, of the translate, ``light`` and every scalar
+    (USD's linear interpolation of samples, held outside them, is MODEL.md's frame blend);
+    ``keyFrames`` keeps the rig's order of the keys, which the samples lose."""
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+    T = Sdf.ValueTypeNames
+    light = _attr(prim, "light", T.Vector3d)
+    attrs = {k: _attr(prim, a, T.Double) for k, a in KEY_ATTRIBUTES.items()}
+    _attr(prim, "keyFrames", T.DoubleArray, Vt.DoubleArray(tidy_all(float(k.frame) for k in e.keys)))  # type: ignore[arg-type]
+    for key in e.keys:
+        tc = Usd.TimeCode(tidy(key.frame))  # type: ignore[arg-type]
+        translate.Set(_v(Gf, key.position), tc)
+        light.Set(_v(Gf, key.light), tc)
+        for k, a in attrs.items():
+            a.Set(tidy(getattr(key, k)), tc)
 
-    stage.GetRootLayer().documentation = (
-        f"Shading Rig {rig.name or rig_name(rig)!r} (MODEL.md version {VERSION}), written by shadingrig"
-    )
-    text = stage.GetRootLayer().ExportToString()
-    from .._atomic import write_text_atomic
 
-    write_text_atomic(path, text)
-    return [path, osl_path]
+def _write_light_keys(prim, translate, e: Edit) -> None:
+    """Light drive: one array entry per key (``keyLights``, ``keyPositions``, one array per scalar,
+    ``keyFrames`` where any key has a frame, NaN for one without); the translate is the first key's."""
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+    T = Sdf.ValueTypeNames
+    translate.Set(_v(Gf, e.keys[0].position))
+    _attr(prim, "keyLights", T.Vector3dArray, Vt.Vec3dArray([_v(Gf, k.light) for k in e.keys]))
+    _attr(prim, "keyPositions", T.Double3Array, Vt.Vec3dArray([_v(Gf, k.position) for k in e.keys]))
+    for k, a in KEY_ATTRIBUTES.items():
+        _attr(prim, a, T.DoubleArray, Vt.DoubleArray(tidy_all(getattr(key, k) for key in e.keys)))
+    if any(k.frame is not None for k in e.keys):
+        frames = [tidy(k.frame) if k.frame is not None else math.nan for k in e.keys]
+        _attr(prim, "keyFrames", T.DoubleArray, Vt.DoubleArray(frames))
 
 
 def _gizmo(stage, rig: Rig, e: Edit, edit_path, diagonal: float | None) -> None:
@@ -381,8 +406,38 @@ def read_usd_rig(path: str | os.PathLike[str]) -> Rig:
 
     Raises ``ShadingRigError`` where the file is not a shadingrig stage.
     """
-    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
     path = Path(path)
+    stage, root, version = _rig_root(path)  # the stage must outlive its prims: keep it
+    # read in the order a broken stage's first error has always been found in
+    interpolation = _read_interpolation(root, path, version)
+    base = path.parent.resolve()
+    drive = str(_get(root, "drive", "light"))
+    units = _read_units(root, path)
+    toon = _read_toon(root, path)
+    edits = tuple(_read_edit(prim, drive, path) for prim in _edit_prims(root))
+    fit = _get(root, "fitJson")
+    rig = Rig(
+        edits=edits,
+        pivot=_v3(_get(root, "pivot")),
+        mesh_path=_read_mesh_path(root, base),
+        mesh_sha256=_get(root, "meshSha256"),
+        up=str(_get(root, "up", "Y")),  # type: ignore[arg-type]
+        toon=toon,
+        kappa=float(_get(root, "kappa", 10.0)),
+        interpolation=interpolation,  # type: ignore[arg-type]
+        drive=drive,  # type: ignore[arg-type]
+        name=_get(root, "name"),
+        fit=None if fit is None else _absolute_job(json.loads(fit), base),
+        units=units,
+    )
+    validate_rig(rig, source=str(path))
+    return rig
+
+
+def _rig_root(path: Path):
+    """The stage at ``path`` and its default prim, checked to be a Shading Rig of a version this
+    shadingrig reads. **Returns:** ``(stage, root prim, version)``."""
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
     stage = Usd.Stage.Open(str(path))
     if stage is None:
         raise ShadingRigError(f"{path}: USD cannot open this file")
@@ -395,7 +450,12 @@ def read_usd_rig(path: str | os.PathLike[str]) -> Rig:
             f"{path}: Shading Rig version {version} is not supported (this shadingrig reads "
             + ", ".join(str(v) for v in SUPPORTED_VERSIONS) + ")"
         )
-    # stages written before MODEL.md version 2 have no interpolation: theirs is the spherical-Gaussian blend
+    return stage, root, version
+
+
+def _read_interpolation(root, path: Path, version: int) -> str:
+    """The key blend over light; stages written before MODEL.md version 2 have none: theirs is the
+    spherical-Gaussian blend."""
     interpolation = str(_get(root, "interpolation", "spherical-gaussian"))
     if interpolation not in INTERPOLATIONS:
         raise ShadingRigError(
@@ -403,89 +463,89 @@ def read_usd_rig(path: str | os.PathLike[str]) -> Rig:
         )
     if version == 1 and interpolation == "linear":
         raise ShadingRigError(f'{path}: {NS}:interpolation "linear" is a version 2 rule, but the stage says version 1')
-    drive = str(_get(root, "drive", "light"))
-    mesh_path = _get(root, "meshPath")
-    if mesh_path is not None:
-        mp = mesh_path.path
-        mesh_path = mp if os.path.isabs(mp) else os.path.normpath(os.path.join(str(path.parent.resolve()), mp))
-    fit = _get(root, "fitJson")
+    return interpolation
+
+
+def _read_units(root, path: Path) -> str | None:
+    """The rig's own ``units``, where the stage names them (``metersPerUnit`` alone does not make them)."""
     units = _get(root, "units")
     if units is not None and str(units) not in UNITS:
         raise ShadingRigError(f"{path}: {NS}:units {units!r} is unknown: use one of {', '.join(UNITS)}")
-    toon = Toon(
-        shadow_threshold=float(_get(root, "toon:shadowThreshold", 0.0)),
-        highlight_threshold=_opt_float(_get(root, "toon:highlightThreshold")),
-        outline_threshold=_opt_float(_get(root, "toon:outlineThreshold")),
-        cast_shadows=bool(_get(root, "toon:castShadows", False)),
-        base_color=_v3(_get(root, "toon:baseColor", (0.8, 0.8, 0.8))),
-        shade_intensity=float(_get(root, "toon:shadeIntensity", 0.5)),
-        highlight_intensity=float(_get(root, "toon:highlightIntensity", 0.5)),
-        outline_color=_v3(_get(root, "toon:outlineColor", (0.0, 0.0, 0.0))),
-    )
-    edits = []
-    scope = root.GetChild("Edits")
-    for prim in scope.GetChildren() if scope else []:
-        x = UsdGeom.Xform(prim)
-        ops = [op for op in x.GetOrderedXformOps() if op.GetOpType() == UsdGeom.XformOp.TypeTranslate]
-        if not ops:
-            raise ShadingRigError(f"{path}: edit {prim.GetPath()} has no xformOp:translate")
-        translate = ops[0]
-        keys = []
-        if drive == "frame":
-            order = _get(prim, "keyFrames")
-            for tc in (list(order) if order is not None else translate.GetTimeSamples()):
-                t = Usd.TimeCode(tc)
-                keys.append(
-                    Key(
-                        light=_v3(_get(prim, "light", time=t)),
-                        position=_v3(translate.Get(t)),
-                        frame=float(tc),
-                        **{k: float(_get(prim, a, time=t)) for k, a in SCALARS.items()},
-                    )
-                )
-        else:
-            lights = _get(prim, "keyLights")
-            positions = _get(prim, "keyPositions")
-            frames = _get(prim, "keyFrames")
-            cols = {k: _get(prim, a) for k, a in SCALARS.items()}
-            for i in range(len(lights)):
-                f = None if frames is None or math.isnan(frames[i]) else float(frames[i])
-                keys.append(
-                    Key(
-                        light=_v3(lights[i]),
-                        position=_v3(positions[i]),
-                        frame=f,
-                        **{k: float(c[i]) for k, c in cols.items()},
-                    )
-                )
-        pivot = _get(prim, "pivot")
-        edits.append(
-            Edit(
-                name=str(_get(prim, "name", prim.GetName())),
-                keys=tuple(keys),
-                projection=str(_get(prim, "projection", "pivot")),  # type: ignore[arg-type]
-                pivot=None if pivot is None else _v3(pivot),
-                locked=bool(_get(prim, "locked", False)),
-            )
-        )
-    rig = Rig(
-        edits=tuple(edits),
-        pivot=_v3(_get(root, "pivot")),
-        mesh_path=mesh_path,
-        mesh_sha256=_get(root, "meshSha256"),
-        up=str(_get(root, "up", "Y")),  # type: ignore[arg-type]
-        toon=toon,
-        kappa=float(_get(root, "kappa", 10.0)),
-        interpolation=interpolation,  # type: ignore[arg-type]
-        drive=drive,  # type: ignore[arg-type]
-        name=_get(root, "name"),
-        fit=None if fit is None else _absolute_job(json.loads(fit), path.parent.resolve()),
-        units=None if units is None else str(units),
-    )
-    from .._schema import validate_rig
+    return None if units is None else str(units)
 
-    validate_rig(rig, source=str(path))
-    return rig
+
+def _read_mesh_path(root, base: Path) -> str | None:
+    """The mesh's path, absolute (the layer stores it relative to its folder ``base``)."""
+    mesh_path = _get(root, "meshPath")
+    if mesh_path is None:
+        return None
+    mp = mesh_path.path
+    return mp if os.path.isabs(mp) else os.path.normpath(os.path.join(str(base), mp))
+
+
+def _read_toon(root, path: Path) -> Toon:
+    """The toon block from the root's ``shadingRig:toon:`` attributes; an unauthored one takes ``Toon``'s
+    default (an unauthored threshold: off). The whole rig is validated after (``validate_rig``)."""
+    authored = {field: _get(root, f"toon:{attr}") for field, attr in TOON_ATTRIBUTES.items()}
+    return toon_from_dict({k: v for k, v in authored.items() if v is not None}, source=str(path), check=False)
+
+
+def _edit_prims(root) -> list:
+    """The edits' prims, in the stage's order (the rig's)."""
+    scope = root.GetChild("Edits")
+    return list(scope.GetChildren()) if scope else []
+
+
+def _read_edit(prim, drive: str, path: Path) -> Edit:
+    """One edit from its Xform: its keys (time samples for frame drive, arrays for light drive) and fields."""
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+    ops = [op for op in UsdGeom.Xform(prim).GetOrderedXformOps() if op.GetOpType() == UsdGeom.XformOp.TypeTranslate]
+    if not ops:
+        raise ShadingRigError(f"{path}: edit {prim.GetPath()} has no xformOp:translate")
+    keys = _read_frame_keys(prim, ops[0]) if drive == "frame" else _read_light_keys(prim)
+    pivot = _get(prim, "pivot")
+    return Edit(
+        name=str(_get(prim, "name", prim.GetName())),
+        keys=tuple(keys),
+        projection=str(_get(prim, "projection", "pivot")),  # type: ignore[arg-type]
+        pivot=None if pivot is None else _v3(pivot),
+        locked=bool(_get(prim, "locked", False)),
+    )
+
+
+def _read_frame_keys(prim, translate) -> list[Key]:
+    """Frame drive: a key per frame of ``keyFrames`` (the rig's order; else the translate's time samples),
+    each read from the samples at that frame."""
+    Gf, Sdf, Usd, UsdGeom, Vt = _pxr()
+    order = _get(prim, "keyFrames")
+    keys = []
+    for tc in (list(order) if order is not None else translate.GetTimeSamples()):
+        t = Usd.TimeCode(tc)
+        keys.append(Key(
+            light=_v3(_get(prim, "light", time=t)),
+            position=_v3(translate.Get(t)),
+            frame=float(tc),
+            **{k: float(_get(prim, a, time=t)) for k, a in KEY_ATTRIBUTES.items()},
+        ))
+    return keys
+
+
+def _read_light_keys(prim) -> list[Key]:
+    """Light drive: key ``i`` is entry ``i`` of every key array (a NaN frame: the key has none)."""
+    lights = _get(prim, "keyLights")
+    positions = _get(prim, "keyPositions")
+    frames = _get(prim, "keyFrames")
+    cols = {k: _get(prim, a) for k, a in KEY_ATTRIBUTES.items()}
+    keys = []
+    for i in range(len(lights)):
+        f = None if frames is None or math.isnan(frames[i]) else float(frames[i])
+        keys.append(Key(
+            light=_v3(lights[i]),
+            position=_v3(positions[i]),
+            frame=f,
+            **{k: float(c[i]) for k, c in cols.items()},
+        ))
+    return keys
 
 
 def _absolute_job(record: Any, base: Path) -> Any:
@@ -494,6 +554,3 @@ def _absolute_job(record: Any, base: Path) -> Any:
         record = {**record, "job": os.path.normpath(os.path.join(str(base), record["job"]))}
     return record
 
-
-def _opt_float(v: Any) -> float | None:
-    return None if v is None else float(v)

@@ -78,6 +78,9 @@ INTERPOLATIONS = ("linear", "spherical-gaussian")
 K_W = 10.0
 """MODEL.md's warp constant."""
 
+# >>> parameters: generated from shadingrig's rigs/_parameters.py and rigs/_rig.py UNITS; do not edit.
+# The exporter rewrites this block; rigs/export/_addon_table.regenerate_template() rewrites it here.
+
 KEY_SCALARS = (
     "gain",
     "size",
@@ -101,21 +104,25 @@ KEY_DEFAULTS = {
     "sharpness": 0.0,
     "normal_smoothing": 0.5,
 }
+"""MODEL.md's defaults; a key without a ``radius`` takes the mesh's bounding-box diagonal."""
 
 KEY_RANGES = {
     "gain": (-4.0, 4.0, "Signed strength: > 0 adds light, < 0 adds shadow"),
-    "size": (1e-4, 1.0, "Angular scale, in units of pi radians"),
+    "size": (1e-4, 1.0, "Angular scale in units of pi radians"),
     "rotation": (-1e6, 1e6, "Spin of the shape about its axis, degrees"),
-    "bend": (-1.0, 1.0, "Warp w_y"),
-    "bulge": (-1.0, 1.0, "Warp w_x"),
+    "bend": (-1.0, 1.0, "Warp w_y: bends the shape sideways"),
+    "bulge": (-1.0, 1.0, "Warp w_x: swells one side of the shape"),
     "anisotropy": (0.0, 0.98, "Elongation; lambda = 1 - anisotropy"),
     "sharpness": (0.0, 1.0, "0 round (Gaussian), 1 pointed"),
-    "radius": (1e-6, 1e9, "Distance falloff from the locator, mesh units"),
+    "radius": (1e-6, 1e6, "Distance falloff from the locator, mesh units; default the mesh's bounding-box diagonal"),
     "normal_smoothing": (0.0, 1.0, "Pulls the normal towards the pivot sphere"),
 }
+"""Per parameter: its slider's (min, max) and its tooltip (MODEL.md's range and doc)."""
 
 UNITS = {"mm": 0.001, "cm": 0.01, "dm": 0.1, "m": 1.0, "km": 1000.0, "in": 0.0254, "ft": 0.3048}
 """A rig's ``units`` → metres per unit (shadingrig's ``rigs._rig.UNITS``): the scene's unit scale."""
+
+# <<< parameters
 
 UP_AXES = {"Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 FORWARD_AXES = {"Y": (0.0, 0.0, 1.0), "Z": (0.0, -1.0, 0.0)}
@@ -788,7 +795,7 @@ def edit_group():
         return g
     g = bpy.data.node_groups.new(name, "ShaderNodeTree")
     vec = ("P", "N", "L", "position", "pivot", "up", "forward")
-    flt = ("gain", "size", "rotation", "bend", "bulge", "anisotropy", "sharpness", "radius", "normal_smoothing", "light_projection")
+    flt = KEY_SCALARS + ("light_projection",)
     for s in ("P", "N", "L", "position", "pivot"):
         g.interface.new_socket(s, in_out="INPUT", socket_type="NodeSocketVector")
     for s in flt:
