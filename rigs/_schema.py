@@ -24,7 +24,7 @@ from ._lights import normalize_light
 from ._limits import EDITS_MAX, KEYS_MAX, NAME_MAX
 from ._parameters import PARAMETER, PARAMETERS
 from ._version import __version__
-from ._rig import FORMAT, KEY_DEFAULTS, SUPPORTED_VERSIONS, Edit, Key, Rig, Toon, _unit3, _vec3
+from ._rig import FORMAT, KEY_DEFAULTS, SUPPORTED_VERSIONS, Edit, Key, Rig, Toon, Vec3, _unit3, _vec3
 
 RANGES: dict[str, str] = {
     **{p.name: p.range_text for p in PARAMETERS},  # a key's parameters: the one table
@@ -242,6 +242,36 @@ def parse_rig(
     See ``Rig.from_dict`` for the arguments. Raises ``RigError`` with every
     problem found (schema first; MODEL.md's invalid cases once the schema holds).
     """
+    _check_file(data, source)
+    mesh = data.get("mesh") or {}
+    mesh_path = mesh.get("path")
+    if mesh_path is not None and base_dir is not None and not os.path.isabs(mesh_path):
+        mesh_path = os.path.normpath(os.path.join(os.fspath(base_dir), mesh_path))
+    pivot, diag = _pivot_and_diagonal(data, bounds, mesh_path, source)
+    edits = _edits(data, diag, source)
+    interp = data.get("interpolation", {})
+    rig = Rig(
+        edits=edits,
+        pivot=pivot,
+        mesh_path=mesh_path,
+        mesh_sha256=mesh.get("sha256"),
+        up=data.get("up", "Y"),
+        toon=toon_from_dict(data.get("toon", {}), check=False),  # _check_file has checked the whole file
+        kappa=float(interp.get("sharpness", 10.0)),
+        interpolation=_interpolation_kind(data, interp),
+        drive=data.get("drive", "light"),
+        name=data.get("name"),
+        fit=data.get("fit"),
+        units=data.get("units"),
+    )
+    problems = model_problems(rig, diagonal=diag)
+    if problems:
+        raise RigError(source, problems)
+    return rig
+
+
+def _check_file(data: Any, source: str) -> None:
+    """The header, then every schema problem and non-finite number at once, and version 1's blend."""
     check_header(data, source)
     problems = schema_problems(data) + _finite_problems(data, [])
     interp = data.get("interpolation")
@@ -250,12 +280,14 @@ def parse_rig(
     if problems:
         raise RigError(source, problems)
 
-    mesh = data.get("mesh") or {}
-    mesh_path = mesh.get("path")
-    if mesh_path is not None and base_dir is not None and not os.path.isabs(mesh_path):
-        mesh_path = os.path.normpath(os.path.join(os.fspath(base_dir), mesh_path))
-    up = data.get("up", "Y")
 
+def _pivot_and_diagonal(data: Mapping[str, Any], bounds: Any, mesh_path: str | None, source: str
+                        ) -> tuple[Vec3, float | None]:
+    """The rig pivot (default: the mesh's bounding-box centre) and the bounding-box diagonal (a key's default
+    radius; ``None`` when neither default is needed and no ``bounds`` are given).
+
+    The mesh file is read only when a default needs it and the caller gave no ``bounds``.
+    """
     b = None if bounds is None else np.asarray(bounds, dtype=np.float64).reshape(2, 3)
     needs_radius = any("radius" not in k for e in data["edits"] for k in e["keys"])
     if b is None and ("pivot" not in data or needs_radius):
@@ -263,32 +295,26 @@ def parse_rig(
         b = _mesh_bounds(mesh_path, source, why)
     diag = float(np.linalg.norm(b[1] - b[0])) if b is not None else None
     pivot = _vec3(data["pivot"]) if "pivot" in data else _vec3(0.5 * (b[0] + b[1]))  # type: ignore[index]
+    return pivot, diag
 
-    toon = toon_from_dict(data.get("toon", {}), check=False)  # the schema above has checked it
-    interp = data.get("interpolation", {})
-    drive = data.get("drive", "light")
 
+def _edits(data: Mapping[str, Any], diag: float | None, source: str) -> tuple[Edit, ...]:
+    """The file's edits, every key's omitted parameters at their defaults (``radius``: ``diag``).
+
+    A light the schema cannot refuse (zero length) is reported with every other such light at once.
+    """
+    up = data.get("up", "Y")
     edits = []
     light_problems: list[str] = []
     for i, e in enumerate(data["edits"]):
         keys = []
         for j, k in enumerate(e["keys"]):
             try:
-                light = normalize_light(k["light"], up, where=f"edits[{i}].keys[{j}].light")
-            except ShadingRigError as err:  # a zero light: reported with the others, naming the file
+                light = _unit3(normalize_light(k["light"], up, where=f"edits[{i}].keys[{j}].light"))
+            except ShadingRigError as err:
                 light_problems.append(str(err))
-                light = np.array([0.0, 0.0, 1.0])
-            vals = {name: float(k.get(name, default)) for name, default in KEY_DEFAULTS.items()}
-            radius = float(k["radius"]) if "radius" in k else float(diag)  # type: ignore[arg-type]
-            keys.append(
-                Key(
-                    light=_unit3(light),
-                    position=_vec3(k["position"]),
-                    radius=radius,
-                    frame=None if k.get("frame") is None else float(k["frame"]),
-                    **vals,
-                )
-            )
+                light = (0.0, 0.0, 1.0)  # a stand-in, so the other keys are still read for their problems
+            keys.append(_key(k, light, diag))
         edits.append(
             Edit(
                 name=e["name"],
@@ -301,24 +327,19 @@ def parse_rig(
         )
     if light_problems:
         raise RigError(source, light_problems)
-    rig = Rig(
-        edits=tuple(edits),
-        pivot=pivot,
-        mesh_path=mesh_path,
-        mesh_sha256=mesh.get("sha256"),
-        up=up,
-        toon=toon,
-        kappa=float(interp.get("sharpness", 10.0)),
-        interpolation=_interpolation_kind(data, interp),
-        drive=drive,
-        name=data.get("name"),
-        fit=data.get("fit"),
-        units=data.get("units"),
+    return tuple(edits)
+
+
+def _key(k: Mapping[str, Any], light: Vec3, diag: float | None) -> Key:
+    """One key of a checked file: the parameter table's defaults where it omits a value, ``diag`` for its radius."""
+    vals = {name: float(k.get(name, default)) for name, default in KEY_DEFAULTS.items()}
+    return Key(
+        light=light,
+        position=_vec3(k["position"]),
+        radius=float(k["radius"]) if "radius" in k else float(diag),  # type: ignore[arg-type]
+        frame=None if k.get("frame") is None else float(k["frame"]),
+        **vals,
     )
-    problems = model_problems(rig, diagonal=diag)
-    if problems:
-        raise RigError(source, problems)
-    return rig
 
 
 def _interpolation_kind(data: Mapping[str, Any], interp: Mapping[str, Any]) -> str:
@@ -346,36 +367,57 @@ def model_problems(rig: Rig, diagonal: float | None = None) -> list[str]:
         if e.name in seen:
             out.append(f"edits[{i}].name {e.name!r} is already the name of edits[{seen[e.name]}]: edit names must be unique")
         seen.setdefault(e.name, i)
-        po = np.asarray(e.pivot_or(rig.pivot))
-        for j, k in enumerate(e.keys):
-            scale = diagonal if diagonal is not None else k.radius
-            dist = float(np.linalg.norm(np.asarray(k.position) - po))
-            if e.projection == "pivot" and dist <= LOCATOR_EPS * scale:
-                out.append(
-                    f"edits[{i}].keys[{j}].position is on its pivot (|p_e - p_o| = {dist:.3g}): "
-                    "move the locator off the pivot, it fixes the edit's axis"
-                )
-        if rig.drive == "light":
-            for j in range(len(e.keys)):
-                for jj in range(j):
-                    if np.linalg.norm(np.subtract(e.keys[j].light, e.keys[jj].light)) < SAME_LIGHT_EPS:
-                        out.append(
-                            f"edits[{i}].keys[{j}].light is the light of edits[{i}].keys[{jj}]: "
-                            "keys that share a light must be one key"
-                        )
-            if rig.interpolation == "linear" and len(e.keys) > 1 and not any("share a light" in o for o in out):
-                try:
-                    blend_plan(np.asarray([k.light for k in e.keys]))
-                except ValueError as err:
-                    out.append(f"edits[{i}].keys: {err}")
-        else:
-            frames = [k.frame for k in e.keys]
-            for j, f in enumerate(frames):
-                if f is None:
-                    out.append(f'edits[{i}].keys[{j}].frame is missing: a rig whose drive is "frame" needs a frame on every key')
-            known = [f for f in frames if f is not None]
-            if len(set(known)) != len(known):
-                out.append(f"edits[{i}].keys have repeated frames {sorted(known)}: one key per frame")
+        out += _locator_problems(i, e, rig.pivot, diagonal)
+        if rig.drive == "frame":
+            out += _frame_problems(i, e)
+            continue
+        out += _shared_light_problems(i, e)
+        # keys that share a light (here or in an edit before) have no blend to plan: that problem is said already
+        if rig.interpolation == "linear" and len(e.keys) > 1 and not any("share a light" in o for o in out):
+            try:
+                blend_plan(np.asarray([k.light for k in e.keys]))
+            except ValueError as err:
+                out.append(f"edits[{i}].keys: {err}")
+    return out
+
+
+def _locator_problems(i: int, e: Edit, rig_pivot: Vec3, diagonal: float | None) -> list[str]:
+    """Keys of edit ``i`` whose locator is on the pivot, so the edit has no axis (pivot projection only)."""
+    if e.projection != "pivot":
+        return []
+    po = np.asarray(e.pivot_or(rig_pivot))
+    out = []
+    for j, k in enumerate(e.keys):
+        scale = diagonal if diagonal is not None else k.radius  # the radius defaults to the diagonal
+        dist = float(np.linalg.norm(np.asarray(k.position) - po))
+        if dist <= LOCATOR_EPS * scale:
+            out.append(
+                f"edits[{i}].keys[{j}].position is on its pivot (|p_e - p_o| = {dist:.3g}): "
+                "move the locator off the pivot, it fixes the edit's axis"
+            )
+    return out
+
+
+def _shared_light_problems(i: int, e: Edit) -> list[str]:
+    """Pairs of keys of edit ``i`` on one light (within ``SAME_LIGHT_EPS``): the blend could not tell them apart."""
+    return [
+        f"edits[{i}].keys[{j}].light is the light of edits[{i}].keys[{jj}]: keys that share a light must be one key"
+        for j in range(len(e.keys))
+        for jj in range(j)
+        if np.linalg.norm(np.subtract(e.keys[j].light, e.keys[jj].light)) < SAME_LIGHT_EPS
+    ]
+
+
+def _frame_problems(i: int, e: Edit) -> list[str]:
+    """For a frame-driven rig: keys of edit ``i`` without a frame, and frames held by two keys."""
+    out = [
+        f'edits[{i}].keys[{j}].frame is missing: a rig whose drive is "frame" needs a frame on every key'
+        for j, k in enumerate(e.keys)
+        if k.frame is None
+    ]
+    known = [k.frame for k in e.keys if k.frame is not None]
+    if len(set(known)) != len(known):
+        out.append(f"edits[{i}].keys have repeated frames {sorted(known)}: one key per frame")  # type: ignore[type-var]
     return out
 
 
