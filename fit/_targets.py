@@ -133,6 +133,7 @@ def _pixels(path: str | os.PathLike[str], size: tuple[int, int] | None = None, *
                 g = np.clip(np.asarray(img, dtype=np.float64), 0, 1)
                 rgb, alpha = np.repeat(g[..., None], 3, axis=-1), None
             else:
+                # palette and grey PNGs keep their transparency in a tRNS chunk (img.info), not in a band
                 has_alpha = mode in ("RGBA", "LA", "PA", "La", "RGBa") or "transparency" in img.info
                 a = np.asarray(img.convert("RGBA" if has_alpha else "RGB"), dtype=np.float64) / 255.0
                 rgb, alpha = a[..., :3], (a[..., 3] if has_alpha else None)

@@ -94,7 +94,7 @@ def rig_tables(rig: Rig) -> tuple[Float[np.ndarray, "N 4"], dict[str, int]]:
             edits[i, 1] = [k0, len(ks), plan["edit_tri_start"][i], plan["edit_tri_count"][i]]
             edits[i, 2] = [*plan["edit_blend_centre"][3 * i:3 * i + 3], plan["edit_seg_start"][i]]
             edits[i, 3, 0] = plan["edit_seg_count"][i]
-        else:
+        else:  # the spherical-Gaussian blend weighs every key: no triangles, no boundary segments
             edits[i, 1] = [k0, len(ks), 0, 0]
     keys = np.zeros((n_k, 5, 4))
     for j, k in enumerate(flat):
@@ -116,6 +116,7 @@ def rig_tables(rig: Rig) -> tuple[Float[np.ndarray, "N 4"], dict[str, int]]:
     parts = [edits.reshape(-1, 4), keys.reshape(-1, 4), tris.reshape(-1, 4), segs]
     bases = {"edit": 0, "key": 4 * n_e, "tri": 4 * n_e + 5 * n_k, "seg": 4 * n_e + 5 * n_k + 4 * n_t}
     texels = np.concatenate(parts, axis=0).astype(np.float32) if any(len(p) for p in parts) else np.zeros((1, 4), np.float32)
+    # a float64 that float32 cannot hold (past ~3.4e38) became inf above, and would be NaN in the shader
     if not np.all(np.isfinite(texels)):
         raise ShadingRigError("the rig has numbers float32 cannot hold: check its positions and radii")
     return texels, bases

@@ -42,7 +42,7 @@ def key_weights(
     """Spherical-Gaussian weights of the keys at ``light`` (they sum to 1 over K)."""
     lk = np.asarray(key_lights, dtype=np.float64)
     x = kappa * (np.asarray(light, dtype=np.float64) @ lk.T - 1.0)
-    x = x - np.max(x, axis=-1, keepdims=True)
+    x = x - np.max(x, axis=-1, keepdims=True)  # the weights are unchanged, and exp cannot underflow to 0 / 0 at large κ
     w = np.exp(x)
     return w / np.sum(w, axis=-1, keepdims=True)
 
