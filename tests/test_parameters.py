@@ -61,6 +61,12 @@ def test_key_fields_and_defaults_are_the_table():
     assert KEY_SCALARS == tuple(n for n in KEY_PARAMS if n != "position")
 
 
+def test_the_model_edit_params_are_the_table_with_pivot_and_projection():
+    from shadingrig.render import EditParams
+
+    assert [f for f in EditParams._fields if f not in ("pivot", "projection")] == list(KEY_PARAMS)
+
+
 def test_the_table_ranges_hold_its_defaults_and_refuse_their_ends_where_open():
     for p in PARAMETERS:
         if p.default is not None:
