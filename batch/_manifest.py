@@ -15,9 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shadingrig.rigs import ShadingRigError
-from shadingrig.rigs._errors import ProblemsError
-from shadingrig.rigs._jsonfile import ODD_JSON
+from shadingrig.rigs import ProblemsError, ShadingRigError
+from shadingrig.rigs.internal import ODD_JSON
 
 _NAME_OK = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")
 _KEYS = {"job", "name", "overrides"}

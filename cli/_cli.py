@@ -21,7 +21,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import typer  # noqa: E402
 
 from shadingrig import __version__  # noqa: E402
-from shadingrig.rigs._errors import ShadingRigError  # noqa: E402
+from shadingrig.rigs import ShadingRigError  # noqa: E402
 
 from shadingrig._help import HELP_OPTIONS, LoopGroup  # noqa: E402
 
@@ -79,7 +79,8 @@ def _lights_from_args(lights: list[str], azimuth: Optional[float], elevation: Op
     """The lights of ``render``, each with its caption: every ``--light``, the ``--azimuth``/``--elevation``
     light, the ``--sweep`` lights, in that order."""
     from shadingrig._commands import parse_sweep
-    from shadingrig.rigs._lights import light_from_angles, parse_light_arg
+    from shadingrig.rigs import light_from_angles
+    from shadingrig.rigs.internal import parse_light_arg
 
     if lights and azimuth is not None:
         raise ShadingRigError("give either --light X,Y,Z or --azimuth/--elevation, not both")
@@ -430,10 +431,15 @@ def view_cmd(
     job: Optional[Path] = typer.Option(None, "--job", help="A job file: its keyframes' paintings are shown over the view at their key's camera and light."),
 ) -> None:
     """Write one self-contained HTML page that plays the rig live in the browser (WebGL2): move the light, orbit, compare. See docs/viewer.md."""
-    from shadingrig.render._viewer import view_rig
+    from shadingrig.render import view_rig
 
     try:
-        written = view_rig(rig, out, job_path=job)
+        loaded = None
+        if job is not None:
+            from shadingrig.fit import load_job
+
+            loaded = load_job(job, require_targets=False)
+        written = view_rig(rig, out, job=loaded)
     except ShadingRigError as e:
         raise _fail(str(e))
     typer.echo(str(written))

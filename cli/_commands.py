@@ -53,7 +53,7 @@ def load_camera(path: str | os.PathLike[str]):
 def parse_sweep(text: str, elevation: float, up: str) -> list[tuple[str, np.ndarray]]:
     """``--sweep AZ0:AZ1:N``: ``N ≥ 2`` lights at azimuths evenly from AZ0 to AZ1 (both included), in degrees,
     at ``elevation``; each with its caption ``az A° el E°``."""
-    from shadingrig.rigs._lights import light_from_angles
+    from shadingrig.rigs import light_from_angles
 
     try:
         a0, a1, n_text = text.split(":")
@@ -211,7 +211,7 @@ def run_demo(out: str | os.PathLike[str], *, fit: bool = True, quiet: bool = Fal
     """
     from shadingrig.examples import example_path
     from shadingrig.render import gbuffer, load_mesh, render_tones, tone_rgba
-    from shadingrig.rigs._lights import normalize_light
+    from shadingrig.rigs import normalize_light
 
     out = Path(out)
     ex = out / "example"

@@ -23,7 +23,7 @@ def make_progress(quiet: bool = False, stream=None) -> Iterator[Progress | None]
         yield None
         return
     stream = stream or sys.stderr
-    from shadingrig.fit._loo import loo_prefix, loo_progress_line
+    from shadingrig.fit import loo_prefix, loo_progress_line
 
     if not stream.isatty():
         def plain(ev: dict[str, Any]) -> None:

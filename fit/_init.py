@@ -42,7 +42,7 @@ from jaxtyping import Bool, Float, Int
 from scipy import ndimage
 
 from shadingrig.rigs import HIGHLIGHT, KEY_DEFAULTS, KEY_PARAMS, LIT, SHADOW
-from shadingrig.rigs._lights import FORWARD_AXES, UP_AXES
+from shadingrig.rigs.internal import FORWARD_AXES, UP_AXES
 
 
 @dataclass(frozen=True)

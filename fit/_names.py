@@ -35,7 +35,7 @@ import numpy as np
 from jaxtyping import Float
 
 from shadingrig.rigs import Edit, Rig
-from shadingrig.rigs._lights import FORWARD_AXES, UP_AXES
+from shadingrig.rigs.internal import FORWARD_AXES, UP_AXES
 
 LEAN = math.sin(math.radians(22.5))
 """A place word is said where ``|d · axis|`` exceeds this (the direction leans more than 22.5° towards the axis)."""

@@ -23,9 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..rigs._atomic import check_output_folder, write_bytes_atomic
-from ..rigs._errors import ShadingRigError
-from ..rigs._rig import Rig
+from shadingrig.rigs import Rig, ShadingRigError, check_output_folder, write_bytes_atomic
 from ._job import Job, Keyframe, write_job
 from ._targets import label_rgba, png_bytes
 
@@ -42,7 +40,7 @@ def plain_tones(job: Job, keyframe: Keyframe, mesh=None, backend: str | None = N
 
     Raises ``ShadingRigError`` when the mesh is not in view of the keyframe's camera.
     """
-    from ..render import gbuffer, load_mesh, render_tones
+    from shadingrig.render import gbuffer, load_mesh, render_tones
 
     mesh = load_mesh(job.mesh_path) if mesh is None else mesh
     backend = backend or job.fit_options.backend
@@ -96,7 +94,7 @@ def write_paintover(
     keyframe's camera does not see the mesh (before anything is written), or
     when ``DIR/job.json`` is the job file being read and ``overwrite`` is ``False``.
     """
-    from ..render import load_mesh
+    from shadingrig.render import load_mesh
 
     out = check_output_folder(out_dir).resolve()
     pngs = [out / f"{k.name}.png" for k in job.keyframes]

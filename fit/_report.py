@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 from jaxtyping import Bool, Float, Int, UInt8
 
-from ..rigs import HIGHLIGHT, LIT, OFF, OUTLINE, SHADOW, TONE_NAME, json_value, write_bytes_atomic, write_text_atomic
+from shadingrig.rigs import HIGHLIGHT, LIT, OFF, OUTLINE, SHADOW, TONE_NAME, json_value, write_bytes_atomic, write_text_atomic
 from ._cards import CARD_CSS, EditCard, card_image, card_stem, cards_html
 from ._targets import png_bytes
 

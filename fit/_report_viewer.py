@@ -61,6 +61,6 @@ def live_section(viewer_page: str, key_names: Sequence[str]) -> str:
 
 def report_viewer(rig, mesh, job) -> str:
     """The viewer page for a fit's report: the fitted ``rig`` on ``mesh``, the ``job``'s paintings at their keys."""
-    from shadingrig.render._viewer import viewer_html
+    from shadingrig.render import viewer_html
 
     return viewer_html(rig, mesh, job=job, title=rig.name)

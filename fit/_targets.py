@@ -35,9 +35,8 @@ from pathlib import Path
 import numpy as np
 from jaxtyping import Bool, Float, Int, Int8, UInt8
 
-from ..rigs import HIGHLIGHT, LIT, OFF, SHADOW, TONE_NAME, ShadingRigError, write_bytes_atomic
-from ..rigs._errors import why_not_a_file
-from ..rigs._limits import IMAGE_SIDE_MAX
+from shadingrig.rigs import HIGHLIGHT, LIT, OFF, SHADOW, TONE_NAME, ShadingRigError, write_bytes_atomic
+from shadingrig.rigs.internal import IMAGE_SIDE_MAX, why_not_a_file
 
 NOT_CARED = OFF
 """Label of a pixel the painting does not constrain (the tone code of a pixel off the mesh)."""

@@ -7,6 +7,6 @@ from ._shade import (
     shading_field as shading_field,
     tone_rgba as tone_rgba,
 )
-from ..rigs import MESH_FORMATS as MESH_FORMATS, Mesh as Mesh, load_mesh as load_mesh, mesh_from_arrays as mesh_from_arrays
-from ._camera import Camera as Camera
+from shadingrig.rigs import Camera as Camera, MESH_FORMATS as MESH_FORMATS, Mesh as Mesh, load_mesh as load_mesh, mesh_from_arrays as mesh_from_arrays
 from ._gbuffer import GBuffer as GBuffer, Hits as Hits, gbuffer as gbuffer, BACKENDS as BACKENDS
+from ._viewer import view_rig as view_rig, viewer_html as viewer_html

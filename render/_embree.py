@@ -14,9 +14,8 @@ import weakref
 import numpy as np
 from jaxtyping import Bool, Float
 
-from ..rigs._errors import ShadingRigError
+from shadingrig.rigs import Mesh, ShadingRigError
 from ._gbuffer import Hits
-from ..rigs._mesh import Mesh
 
 try:
     from trimesh.ray.ray_pyembree import RayMeshIntersector

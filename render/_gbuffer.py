@@ -33,10 +33,7 @@ from typing import Any
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-from ..rigs._errors import ShadingRigError
-from ..rigs._lights import normalize_light
-from ._camera import Camera
-from ..rigs._mesh import Mesh
+from shadingrig.rigs import Camera, Mesh, ShadingRigError, normalize_light
 
 BACKENDS: dict[str, str] = {"mitsuba": "._mitsuba", "embree": "._embree"}
 """Backend name → module (imported on first use) with ``trace`` and ``occluded``."""

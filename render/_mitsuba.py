@@ -26,7 +26,7 @@ import numpy as np
 from jaxtyping import Bool, Float
 
 from ._gbuffer import Hits
-from ..rigs._mesh import Mesh
+from shadingrig.rigs import Mesh
 
 VECTOR_VARIANT = "llvm_ad_rgb"
 SCALAR_VARIANT = "scalar_rgb"

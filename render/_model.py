@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ..rigs import OFF, OUTLINE, band_tones
+from shadingrig.rigs import OFF, OUTLINE, band_tones
 
 K_W = 10.0
 """MODEL.md's warp constant ``k_w``."""

@@ -15,12 +15,12 @@ import numpy as np
 from jaxtyping import Bool, Float, Int
 
 from shadingrig.rigs import OFF, OUTLINE, Rig, ShadingRigError, normalize_light, rig_params
-from shadingrig.rigs._lights import FORWARD_AXES, UP_AXES
+from shadingrig.rigs.internal import FORWARD_AXES, UP_AXES
 
 from ._model import as_params, field, tones
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ._camera import Camera
+    from shadingrig.rigs import Camera
     from ._gbuffer import GBuffer
 
 

@@ -36,19 +36,34 @@ import json
 import os
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+import re
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 from jaxtyping import Float
 
-from ..rigs import KEY_SCALARS, Rig, ShadingRigError
-from ..rigs._atomic import check_output_file, write_text_atomic
-from ..rigs._lights import FORWARD_AXES, UP_AXES
-from ._camera import Camera
-from ..rigs._mesh import Mesh, load_mesh
+from shadingrig.rigs import KEY_SCALARS, Camera, Mesh, Rig, ShadingRigError, check_output_file, load_mesh, write_text_atomic
+from shadingrig.rigs.internal import FORWARD_AXES, UP_AXES
 
-if TYPE_CHECKING:  # pragma: no cover
-    from shadingrig.fit._job import Job
+
+class ViewerKeyframe(Protocol):
+    """What the page reads of a keyframe (``shadingrig.fit.Keyframe`` is one): its name, light, frame,
+    camera and painting."""
+
+    name: str
+    light: Any
+    frame: float | None
+    camera: Camera
+    target_path: Any
+
+
+class ViewerJob(Protocol):
+    """What the page reads of a job (``shadingrig.fit.Job`` is one, as ``load_job`` returns it): its
+    camera and keyframes. The renderer takes the job loaded; it does not read job files (the fitter does)."""
+
+    camera: Camera
+    keyframes: Sequence[ViewerKeyframe]
 
 TEMPLATE_FILES = ("viewer.html", "viewer.js", "model.glsl", "blend.glsl", "blend.frag.glsl", "shade.vert.glsl", "shade.frag.glsl")
 """The page's static parts, package data under ``shadingrig/render/viewer/``."""
@@ -75,7 +90,7 @@ def rig_tables(rig: Rig) -> tuple[Float[np.ndarray, "N 4"], dict[str, int]]:
     **Returns:** ``(texels (N, 4) float32, bases)``; raises ``ShadingRigError`` naming the
     edit whose key lights the linear blend cannot place.
     """
-    from ..rigs.export._osl import blend_defaults, ordered_keys, uses_linear_blend
+    from shadingrig.rigs.export import blend_defaults, ordered_keys, uses_linear_blend
 
     keys_by_edit = [ordered_keys(rig, e) for e in rig.edits]
     starts, flat = [], []
@@ -153,7 +168,7 @@ def default_camera(rig: Rig, mesh: Mesh, width: int = 512, height: int = 512) ->
     return Camera.framing(mesh, width, height)
 
 
-def _keyframes(job: "Job") -> list[dict[str, Any]]:
+def _keyframes(job: ViewerJob) -> list[dict[str, Any]]:
     out = []
     for kf in job.keyframes:
         image = None
@@ -166,7 +181,7 @@ def _keyframes(job: "Job") -> list[dict[str, Any]]:
     return out
 
 
-def viewer_data(rig: Rig, mesh: Mesh, camera: Camera | None = None, job: "Job | None" = None) -> dict[str, Any]:
+def viewer_data(rig: Rig, mesh: Mesh, camera: Camera | None = None, job: ViewerJob | None = None) -> dict[str, Any]:
     """Everything the page reads (its ``#sr-data`` JSON): the rig's tables, toon block, markers and the mesh."""
     texels, bases = rig_tables(rig)
     names = {tuple(float(x) for x in kf.light): kf.name for kf in job.keyframes} if job else None
@@ -213,12 +228,16 @@ def viewer_data(rig: Rig, mesh: Mesh, camera: Camera | None = None, job: "Job | 
     }
 
 
+_PLACEHOLDER = re.compile(r"\{\{[A-Z]+\}\}")
+"""A placeholder of the page template (``{{TITLE}}``)."""
+
+
 def _script_safe(text: str) -> str:
     """Text that cannot close its ``<script>`` element early."""
     return text.replace("</", "<\\/")
 
 
-def viewer_html(rig: Rig, mesh: Mesh, *, camera: Camera | None = None, job: "Job | None" = None,
+def viewer_html(rig: Rig, mesh: Mesh, *, camera: Camera | None = None, job: ViewerJob | None = None,
                 title: str | None = None) -> str:
     """The viewer page as text (see the module doc): ``rig`` live on ``mesh``.
 
@@ -242,17 +261,17 @@ def viewer_html(rig: Rig, mesh: Mesh, *, camera: Camera | None = None, job: "Job
         "{{FRAG}}": _script_safe(_template("shade.frag.glsl")),
         "{{SCRIPT}}": _script_safe(_template("viewer.js")),
     }
-    page = _template("viewer.html")
-    for k in ("{{TITLE}}", "{{INFO}}", "{{MODEL}}", "{{BLENDLIB}}", "{{BLEND}}", "{{VERT}}", "{{FRAG}}", "{{SCRIPT}}", "{{DATA}}"):
-        page = page.replace(k, subs[k])  # the data last: nothing is substituted inside it
-    return page
+    # One pass over the template only: what is put in (a rig's name in the title, the data) is never
+    # searched for placeholders again, so a name that reads "{{SCRIPT}}" stays text.
+    return _PLACEHOLDER.sub(lambda m: subs[m.group(0)], _template("viewer.html"))
 
 
 def view_rig(rig_path: str | os.PathLike[str], out: str | os.PathLike[str] | None = None, *,
-             job_path: str | os.PathLike[str] | None = None) -> Path:
+             job: ViewerJob | None = None) -> Path:
     """``shadingrig view``: write the viewer page of the rig file (default ``<rig>.html`` beside it).
 
-    Errors a user can cause (the rig, its mesh, the job, the output place) are
+    ``job``: a job as ``shadingrig.fit.load_job`` returns it (``require_targets=False``), whose
+    keyframes' paintings the page shows over their views. Errors a user can cause (the rig, its mesh, the job, the output place) are
     ``ShadingRigError`` with the messages ``shadingrig render`` gives.
     """
     rig_path = Path(rig_path)
@@ -262,11 +281,6 @@ def view_rig(rig_path: str | os.PathLike[str], out: str | os.PathLike[str] | Non
     if rig.mesh_path is None:
         raise ShadingRigError(f"{rig_path}: the rig names no mesh.path to view")
     mesh = load_mesh(rig.mesh_path)
-    job = None
-    if job_path is not None:
-        from shadingrig.fit import load_job
-
-        job = load_job(job_path, require_targets=False)
     return write_text_atomic(target, viewer_html(rig, mesh, job=job, title=rig.name or rig_path.stem))
 
 

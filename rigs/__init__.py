@@ -1,11 +1,13 @@
 """The rig data model, its versioned JSON schema, key interpolation and exporters.
 
 No JAX is needed to load, save or evaluate a rig's keys, to load its mesh, or to export it.
+What shadingrig's other layers use beyond these names is in ``shadingrig.rigs.internal``.
 """
 
 from ._atomic import check_output_file as check_output_file, check_output_folder as check_output_folder
 from ._atomic import write_bytes_atomic as write_bytes_atomic, write_text_atomic as write_text_atomic
-from ._errors import RigError as RigError, ShadingRigError as ShadingRigError
+from ._errors import ProblemsError as ProblemsError, RigError as RigError, ShadingRigError as ShadingRigError
+from ._camera import Camera as Camera
 from ._interp import (
     edit_at_frame as edit_at_frame,
     edit_at_light as edit_at_light,

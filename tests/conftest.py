@@ -14,12 +14,12 @@ import pytest
 from jaxtyping import install_import_hook
 
 with install_import_hook(
-    ["shadingrig.rigs._mesh", "shadingrig.render._camera", "shadingrig.render._gbuffer",
+    ["shadingrig.rigs._mesh", "shadingrig.rigs._camera", "shadingrig.render._gbuffer",
      "shadingrig.render._mitsuba", "shadingrig.render._embree"],
     "beartype.beartype",
 ):
-    from shadingrig.rigs import _mesh  # noqa: F401
-    from shadingrig.render import _camera, _embree, _gbuffer, _mitsuba  # noqa: F401
+    from shadingrig.rigs import _camera, _mesh  # noqa: F401
+    from shadingrig.render import _embree, _gbuffer, _mitsuba  # noqa: F401
 
 def missing(why: str) -> None:
     """A dependency CI is meant to install is missing: fail in CI (``CI`` set), skip elsewhere."""

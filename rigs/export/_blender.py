@@ -92,7 +92,7 @@ def job_camera(rig: Rig) -> dict[str, Any] | None:
 
 def _camera_dict(camera: Any) -> dict[str, Any]:
     """A camera dict from a ``Camera``, a mapping, or the path of a camera file or job file (its ``camera``)."""
-    from shadingrig.render._camera import Camera  # lazy: the renderer's reader checks the camera
+    from .._camera import Camera
 
     if isinstance(camera, Camera):
         return camera.to_dict()

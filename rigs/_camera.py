@@ -31,10 +31,10 @@ from typing import Any, Literal, Union
 import numpy as np
 from jaxtyping import Float
 
-from ..rigs._errors import ShadingRigError
-from ..rigs._lights import given_numbers
-from ..rigs._limits import COORD_MAX, IMAGE_PIXELS_MAX, IMAGE_SIDE_MAX
-from ..rigs._mesh import Mesh
+from ._errors import ShadingRigError
+from ._lights import given_numbers
+from ._limits import COORD_MAX, IMAGE_PIXELS_MAX, IMAGE_SIDE_MAX
+from ._mesh import Mesh
 
 Real = Union[float, int]
 Vec3 = Union[Sequence[Real], np.ndarray]
