@@ -134,6 +134,10 @@ def test_view_writes_one_self_contained_page(tmp_path):
     assert text.count("</script>") == text.count("<script") == 8 and "<b>x" not in text
     data = text.split('<script type="application/json" id="sr-data">', 1)[1].split("</script>", 1)[0]
     assert json.loads(data)["edits"][0]["name"] == "</script><b>x"
+    # a name that reads like one of the page's placeholders is text too: the script is pasted once, not into the title
+    placeholder = viewer_html(rig.replace(name="x{{SCRIPT}}{{DATA}}y"), mesh)
+    assert "<title>shadingrig view: x{{SCRIPT}}{{DATA}}y</title>" in placeholder
+    assert placeholder.count("<script") == text.count("<script")
 
 
 def test_the_page_parts_ship_as_package_data():
