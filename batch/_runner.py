@@ -159,11 +159,16 @@ class _JobLog:
     """A job's ``log.txt``, line-buffered so a killed worker's log ends where the fit was."""
 
     def __init__(self, path: Path, name: str):
+        self.path = path
         self.file = open(path, "w", encoding="utf-8", buffering=1)
         self.hook = _kill_hook(name)
         self.fit_started = False
 
     def say(self, line: str) -> None:
+        if self.file.closed:  # a failure after the fit's last line (writing its summary, the rename, done.json)
+            with open(self.path, "a", encoding="utf-8") as f:
+                f.write(line + "\n")
+            return
         self.file.write(line + "\n")
 
     def progress(self, ev: dict[str, Any]) -> None:
@@ -210,12 +215,14 @@ def _fit(spec: JobSpec, staging: Path, final: Path, row: JobRow, log: _JobLog, t
     summary = dict(summary, rig=str(final / "rig.json"), report=str(final / "report.html"))
     write_text_atomic(staging / "summary.json", json.dumps(summary, indent=2) + "\n")
     _install(staging, final)
-    row.update(status=status, ok=status == "ok", error=error, iou=iou, seconds=seconds, edits=summary["edits"],
-               rig=str(final / "rig.json"), report=str(final / "report.html"))
+    log.path = final / "log.txt"  # where a failure from here on is logged
     done: DoneRecord = {"input_hash": digest, "status": status, "error": error, "iou": iou, "seconds": seconds,
                         "finished": now(), "shadingrig": __version__, "job": spec["job"],
                         "overrides": spec.get("overrides") or {}, "worker": row["worker"], "attempts": row["attempts"]}
     write_text_atomic(final / "done.json", json.dumps(done, indent=2) + "\n")  # LAST: marks the output finished
+    # the row says "ok" only now: a failure before this line leaves it the failed row it started as
+    row.update(status=status, ok=status == "ok", error=error, iou=iou, seconds=seconds, edits=summary["edits"],
+               rig=str(final / "rig.json"), report=str(final / "report.html"))
     return row
 
 
@@ -224,8 +231,9 @@ def _keep_failed_log(staging: Path, final: Path, log: _JobLog) -> None:
     with contextlib.suppress(Exception):
         log.say(f"finished {now()}")
         log.close()
-        final.mkdir(parents=True, exist_ok=True)
-        os.replace(staging / "log.txt", final / "log.txt")
+        if log.path != final / "log.txt":  # not yet renamed: the failed job's log replaces the folder's
+            final.mkdir(parents=True, exist_ok=True)
+            os.replace(log.path, final / "log.txt")
     shutil.rmtree(staging, ignore_errors=True)
 
 

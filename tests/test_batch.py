@@ -36,7 +36,7 @@ from shadingrig.batch import (
 from shadingrig.fit import write_paintover
 from shadingrig.fit._job import job_from_dict
 from shadingrig.rigs import Rig, ShadingRigError
-from shadingrig.rigs._errors import ProblemsError
+from shadingrig.rigs import ProblemsError
 
 pytestmark = pytest.mark.xdist_group("batch")  # module fixtures: one worker runs this file
 
@@ -380,3 +380,32 @@ def test_scheduler_and_dask_worker_pair_on_loopback(jobs, tmp_path):
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+def test_a_failure_after_the_fit_is_a_failed_row_with_its_log(tmp_path, monkeypatch):
+    """Writing done.json fails (disk full) after the fit's folder is renamed: the job is a failed row, not an
+    exception out of the worker, its log says why, and no done.json marks the output finished."""
+    import shadingrig.fit
+    from shadingrig.batch import _runner
+
+    def fake_run_job(job, out, **kw):
+        (Path(out) / "rig.json").write_text("{}", encoding="utf-8")
+        return {"ok": True, "edits": 1, "keys": [{"name": "k0", "iou": 0.99, "accuracy": 0.99, "ok": True}]}
+
+    real_write = _runner.write_text_atomic
+
+    def failing_write(path, text):
+        if Path(path).name == "done.json":
+            raise OSError(28, "No space left on device")
+        return real_write(path, text)
+
+    monkeypatch.setattr(shadingrig.fit, "run_job", fake_run_job)
+    monkeypatch.setattr(_runner, "write_text_atomic", failing_write)
+    spec = {"name": "a", "job": str(tmp_path / "job.json"), "overrides": {}, "out": str(tmp_path / "out"),
+            "min_iou": None, "input_hash": "0" * 64, "attempt": 1}
+    row = _runner.run_batch_job(spec)
+    assert row["status"] == "failed" and "No space left on device" in row["error"]
+    log = (tmp_path / "out" / "a" / "log.txt").read_text(encoding="utf-8")
+    assert "ok in" in log and "failed: " in log and "No space left on device" in log
+    assert not (tmp_path / "out" / "a" / "done.json").exists()
+    assert not list((tmp_path / "out").glob(".a.partial-*"))
