@@ -38,7 +38,7 @@ from importlib import resources
 from pathlib import Path
 import re
 from collections.abc import Sequence
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from jaxtyping import Float
@@ -47,6 +47,7 @@ from shadingrig.rigs import KEY_SCALARS, Camera, Mesh, Rig, ShadingRigError, che
 from shadingrig.rigs.internal import FORWARD_AXES, UP_AXES
 
 
+@runtime_checkable
 class ViewerKeyframe(Protocol):
     """What the page reads of a keyframe (``shadingrig.fit.Keyframe`` is one): its name, light, frame,
     camera and painting."""
@@ -58,6 +59,7 @@ class ViewerKeyframe(Protocol):
     target_path: Any
 
 
+@runtime_checkable
 class ViewerJob(Protocol):
     """What the page reads of a job (``shadingrig.fit.Job`` is one, as ``load_job`` returns it): its
     camera and keyframes. The renderer takes the job loaded; it does not read job files (the fitter does)."""

@@ -257,7 +257,7 @@ class Rig:
 
     @staticmethod
     def from_dict(
-        data: Mapping[str, Any],
+        data: Any,
         *,
         base_dir: str | os.PathLike[str] | None = None,
         bounds: Any = None,

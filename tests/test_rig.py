@@ -713,13 +713,13 @@ def test_blending_is_linear_in_each_parameter():
 
 
 def test_rotation_blended_as_the_number_stored():
-    edit = _two_key_edit({"position": (0, 0, 1), "rotation": 350.0}, {"position": (0, 0, 1), "rotation": 10.0})
+    edit = _two_key_edit({"position": (0.0, 0.0, 1.0), "rotation": 350.0}, {"position": (0.0, 0.0, 1.0), "rotation": 10.0})
     p = edit_at_light(edit, _unit([1, 1, 0]), _sg(10.0))  # equidistant: weights 1/2, 1/2
     assert float(p["rotation"]) == pytest.approx(180.0)
 
 
 def test_edit_at_light_batched():
-    edit = _two_key_edit({"position": (0, 0, 1), "gain": 1.0}, {"position": (0, 0, 2), "gain": -1.0})
+    edit = _two_key_edit({"position": (0.0, 0.0, 1.0), "gain": 1.0}, {"position": (0.0, 0.0, 2.0), "gain": -1.0})
     lights = _unit(np.random.default_rng(5).normal(size=(4, 7, 3)))
     p = edit_at_light(edit, lights, _sg(5.0))
     assert p["position"].shape == (4, 7, 3) and p["gain"].shape == (4, 7)
