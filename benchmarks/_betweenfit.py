@@ -20,7 +20,7 @@ A job is ``fit_rig(mesh, keys, toon, settings=FitSettings(max_edits=M))``; its
 JSON holds the fitted rig (``Rig.to_dict()``), the call's wall time (G-buffers,
 seeding, solves, pruning: the whole call) and the XLA compile seconds JAX
 reported during it. A job with ``"loo": true`` is a leave-one-key-out instead:
-``fit._loo.leave_one_key_out`` where the package has it (its rows: ``key``,
+``fit.leave_one_key_out`` where the package has it (its rows: ``key``,
 ``iou`` at the key left out, ...), else the same loop here (refit without key
 k, shadow IoU of the refit at key k's light against its painting).
 """
@@ -52,12 +52,12 @@ class Compiles:
 
 def leave_one_key_out(mesh, keys, toon, settings) -> tuple[list[dict], str]:
     """Rows ``{"key", "iou", "edits"}``, one per key, and where they came from."""
-    try:
-        from shadingrig.fit._loo import leave_one_key_out as loo
+    try:  # an older commit may have none: then the refits are made here, below
+        from shadingrig.fit import leave_one_key_out as loo
     except ImportError:
         loo = None
     if loo is not None:
-        return [{k: r[k] for k in ("key", "iou", "edits")} for r in loo(mesh, keys, toon, settings=settings)], "fit._loo"
+        return [{k: r[k] for k in ("key", "iou", "edits")} for r in loo(mesh, keys, toon, settings=settings)], "fit.leave_one_key_out"
     import numpy as np
 
     from shadingrig.fit import fit_rig, shadow_iou

@@ -5,13 +5,13 @@
 Modes (each runs in its own process, so ``ru_maxrss`` is that solver's peak):
 
 - ``problem``: build the case (``model_case``), the fitter's own start
-  (``_RigSolver.seeds(…, max_edits)`` → rows, anchors → ``_fixed`` → raw) and
-  key ``--key``'s block of it, as ``_RigSolver.solve`` hands one key to
-  ``run_stage``: ``_block(fixed, k)``, ``raw[k:k+1]``, the full-size level's
-  pixels, all of them (no working set: ``_block_data(raw, fixed, k, level)``,
-  the key's own row group and those halfway to its neighbours, where the
-  fitter has it, else ``_key_slice(data, k)``) and ``_coupling(raw, k)`` (one
-  zero-weight row for a one-key case); pickle them (NumPy leaves) to ``P.pkl``.
+  (``RigSolver.seeds(…, max_edits)`` → edits → ``start`` → fixed, raw) and
+  key ``--key``'s block of it, as ``RigSolver.solve`` hands one key to
+  ``run_stage``: ``block(fixed, k)``, ``raw[k:k+1]``, the full-size level's
+  pixels, all of them (no working set: ``block_data(raw, fixed, k, level)``,
+  the key's own row group and those halfway to its neighbours) and
+  ``coupling(raw, k)`` (one zero-weight row for a one-key case); pickle them
+  (NumPy leaves) to ``P.pkl``. Everything comes from ``shadingrig.fit.internal``.
 - ``fit``: ``fit_rig`` on the case, ``--runs`` times in this process
   (the persistent compile cache folder comes from ``SHADINGRIG_JAX_CACHE``).
 - ``lm``: Optimistix LM through the project's ``run_stage`` (first call =
@@ -28,7 +28,7 @@ Modes (each runs in its own process, so ``ru_maxrss`` is that solver's peak):
 
 ``JAX_ENABLE_X64=1`` in a worker's environment runs it in float64.
 
-Every solver starts at the same raw0, runs the same residual (``fit._residual.residual``:
+Every solver starts at the same raw0, runs the same residual (``fit.internal.residual``:
 hinge + ridge + the coupling rows; same Anneal, ``couple`` included) and
 stops at ``Σ r² ≤ target`` (``--target``, from the LM run) or at its cap.
 Costs are ``Σ r²`` everywhere (scipy's ``cost`` is half of it).
@@ -93,7 +93,7 @@ def stage_for(index: int, max_steps: int | None):
     """``DEFAULT_SCHEDULE[index]`` moved to the full-size level (the last one)."""
     import dataclasses
 
-    from shadingrig.fit._solve import DEFAULT_SCHEDULE
+    from shadingrig.fit.internal import DEFAULT_SCHEDULE
 
     st = DEFAULT_SCHEDULE[index]
     return dataclasses.replace(st, level=2, max_steps=max_steps or st.max_steps)
@@ -106,29 +106,26 @@ ARRAYS = ("fixed", "data", "coupling", "raw0")
 def build_problem(seed: int, size: int, edits: int, keys: int, key: int, stage_index: int, path: str) -> dict[str, Any]:
     import jax
 
-    from shadingrig.fit._fit import FitSettings, _key_slice, _RigSolver
+    from shadingrig.fit import FitSettings
     from shadingrig.fit._synthetic import model_case
+    from shadingrig.fit.internal import RigSolver
 
     t0 = time.perf_counter()
     case = model_case(seed, size=size, edits=edits, keys=keys)
     t_case = time.perf_counter() - t0
     settings = FitSettings(max_edits=edits)
     t0 = time.perf_counter()
-    rs = _RigSolver(case.mesh, case.keys, case.toon, "Y", settings, [[] for _ in case.keys], {}, None)
-    rows, anchors = rs.seeds([[] for _ in case.keys], [], settings.max_edits)
-    fixed, raw, e = rs._fixed(rows, anchors)
+    rs = RigSolver(case.mesh, case.keys, case.toon, "Y", settings)
+    fixed, raw, e = rs.start(rs.seeds(rs.no_edits(), settings.max_edits))
     t_seed = time.perf_counter() - t0
     k = key
-    fixed_k, raw0, coupling = rs._block(fixed, k), np.asarray(raw[k : k + 1]), rs._coupling(raw, k)
-    if hasattr(rs, "_block_data"):  # row groups: the key's own pixels, then those halfway to each neighbour
-        data = rs._block_data(raw, fixed, k, rs.n_levels - 1)
-    else:
-        data = _key_slice(rs.data[-1], k)
+    fixed_k, raw0, coupling = rs.block(fixed, k), np.asarray(raw[k : k + 1]), rs.coupling(raw, k)
+    data = rs.block_data(raw, fixed, k, rs.n_levels - 1)  # the key's own pixels, then those halfway to each neighbour
     st = stage_for(stage_index, None)
     to_np = lambda tree: jax.tree_util.tree_map(np.asarray, tree)  # noqa: E731
     blob = {
         "case": case.name, "seed": seed, "size": size, "edits_truth": len(case.truth.edits), "seeded": e,
-        "keys": rs.K, "key": k, "coupling_rows": int(coupling.weight.shape[0]),
+        "keys": rs.n_keys, "key": k, "coupling_rows": int(coupling.weight.shape[0]),
         "coupling_live": int(np.sum(np.asarray(coupling.weight) > 0)),
         "free": rs.free, "tau_s": rs.tau_s, "tau_h": rs.tau_h, "n_full": rs.n_full[k], "n_bucket": int(data.p.shape[1]),
         "groups": int(data.p.shape[0]), "groups_live": int(np.sum(np.asarray(data.weight).sum(axis=1) > 0)),
@@ -168,14 +165,14 @@ def load_problem(path: str) -> Problem:
     import jax
     import jax.numpy as jnp
 
-    from shadingrig.fit._residual import Anneal
+    from shadingrig.fit.internal import Anneal
 
     with open(path, "rb") as fh:
         b = pickle.load(fh)
     dt = jnp.result_type(float)
     to_j = lambda tree: jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.int32 if a.dtype.kind in "iu" else dt), tree)  # noqa: E731
     st = b["stage"]
-    # as fit._solve.run_stage builds it (the coupling is μ = couple · margin²)
+    # as fit.internal.run_stage builds it (the coupling is μ = couple · margin²)
     anneal = Anneal(margin=jnp.asarray(st["margin"], dt), mask_softness=jnp.asarray(st["mask_softness"], dt),
                     reg=jnp.asarray(st["reg"], dt), tau_s=jnp.asarray(b["tau_s"], dt),
                     tau_h=jnp.asarray(0.0 if b["tau_h"] is None else b["tau_h"], dt),
@@ -194,28 +191,22 @@ def naive_pushes_sum(free: tuple[str, ...]):
     import jax
     import jax.numpy as jnp
 
-    import shadingrig.render._model as model
-    from shadingrig.fit._params import unpack_one
-
-    from shadingrig.fit import _residual
-
-    grouped = "partner" in _residual.KeyData._fields  # row groups whose edits play blend(own, partner, w_self)
+    from shadingrig.fit.internal import blend_pair, unpack_one
+    from shadingrig.render import edit_push
 
     def pushes_sum(raw, params, active, anchor, scale, data, softness):
         def one(raw_i, fixed_i, anchor_i, partner_i):
-            e = unpack_one(raw_i, fixed_i, anchor_i, free, scale)
-            if grouped:
-                e = _residual.blend_pair(e, partner_i, data.w_self)
-            return model.edit_push(e, data.p, data.n, data.light, data.up, data.forward, softness)
+            e = blend_pair(unpack_one(raw_i, fixed_i, anchor_i, free, scale), partner_i, data.w_self)
+            return edit_push(e, data.p, data.n, data.light, data.up, data.forward, softness)
 
-        b = jax.vmap(one)(raw, params, anchor, data.partner if grouped else anchor)
+        b = jax.vmap(one)(raw, params, anchor, data.partner)
         return jnp.sum(b * active[:, None], axis=0)
 
     return pushes_sum
 
 
 def pushes_for(kind: str, free: tuple[str, ...]):
-    from shadingrig.fit._residual import make_pushes_sum
+    from shadingrig.fit.internal import make_pushes_sum
 
     return make_pushes_sum(free) if kind == "project" else naive_pushes_sum(free)
 
@@ -223,7 +214,7 @@ def pushes_for(kind: str, free: tuple[str, ...]):
 def flat_residual(prob: Problem, kind: str):
     """``(x_flat, fixed, data, anneal, coupling) ↦ r``: the fitter's ``residual`` (hinge, ridge, coupling
     rows) with the chosen pushes sum."""
-    from shadingrig.fit._residual import residual
+    from shadingrig.fit.internal import residual
 
     shape = prob.raw0.shape
     ps = pushes_for(kind, prob.free)
@@ -237,14 +228,12 @@ def flat_residual(prob: Problem, kind: str):
 
 def quality(prob: Problem, raw: np.ndarray) -> dict[str, Any]:
     """Hard-model (mask softness 0) wrong pixels and shadow IoU at the key's own full-size pixels."""
-    import jax.numpy as jnp
+    from shadingrig.fit.internal import block_hard_field
+    from shadingrig.rigs import band_tones
 
-    from shadingrig.fit import _solve
-    from shadingrig.fit._residual import hard_labels
-
-    field = getattr(_solve, "block_hard_field", _solve.hard_field)  # the block's row groups; its own pixels first
-    s = field(np.asarray(raw).reshape(prob.raw0.shape), prob.fixed, prob.data, prob.free, prob.three)[0, : prob.n_full]
-    pred = np.asarray(hard_labels(jnp.asarray(s), prob.tau_s, prob.tau_h))
+    # the block's row groups: its own pixels first
+    s = block_hard_field(np.asarray(raw).reshape(prob.raw0.shape), prob.fixed, prob.data, prob.free, prob.three)[0, : prob.n_full]
+    pred = band_tones(s, prob.tau_s, prob.tau_h)
     lab = np.asarray(prob.data.label)[0, : prob.n_full]
     a, b = pred == 0, lab == 0
     union = int((a | b).sum())
@@ -262,7 +251,7 @@ def cost_of(prob: Problem, raw: np.ndarray, kind: str = "project") -> float:
 
 # ------------------------------------------------------------------ solvers
 def run_lm(prob: Problem, a) -> dict[str, Any]:
-    from shadingrig.fit._solve import run_stage
+    from shadingrig.fit.internal import run_stage
 
     st = stage_for(prob.info["stage"]["index"], a.max_steps)
     log = CompileLog()
@@ -295,7 +284,7 @@ def run_lm(prob: Problem, a) -> dict[str, Any]:
 
 
 def lm_trajectory(prob: Problem, max_steps: int, target: float = 0.0) -> dict[str, Any]:
-    """The same LM solve as ``fit._solve._stage_fn`` (``lm_solver`` + ``solve_scaled``), replayed with a
+    """The same LM solve as ``fit.internal.compiled(...).solve`` (``lm_solver`` + ``solve_scaled``), replayed with a
     ``verbose`` hook that records, per step, the cost of the trial point and of the last accepted one.
 
     Not timed (the host callback slows it); it tells at which step LM first got within 1 % of its final cost.
@@ -303,8 +292,7 @@ def lm_trajectory(prob: Problem, max_steps: int, target: float = 0.0) -> dict[st
     import jax
     import jax.numpy as jnp
 
-    from shadingrig.fit._residual import make_pushes_sum
-    from shadingrig.fit._solve import lm_solver, solve_scaled
+    from shadingrig.fit.internal import lm_solver, make_pushes_sum, solve_scaled
 
     ps = make_pushes_sum(prob.free)
     rec: list[tuple[int, float, float, float]] = []

@@ -1,12 +1,11 @@
 """Fit speed on one problem, in one run: ``python benchmarks/fit.py``.
 
 The problem: a model-made target (``model_case(seed, size=256, edits=8,
-keys=1)``), the fitter's own start (``_RigSolver.seeds(…, 8)`` → rows,
-anchors → ``_fixed`` → raw) and one key's block of it, the problem
-``_RigSolver.solve`` hands ``run_stage`` for that key (``_block``,
-``raw[k:k+1]``, the full-size pixels, all of them, no working set:
-``_block_data`` where the fitter has row groups, else ``_key_slice``; and
-``_coupling``: for one key a single zero-weight coupling row).
+keys=1)``), the fitter's own start (``RigSolver.seeds(…, 8)`` → edits →
+``start`` → raw) and one key's block of it, the problem ``RigSolver.solve``
+hands ``run_stage`` for that key (``block``, ``raw[k:k+1]``, the full-size
+pixels, all of them, no working set: ``block_data``; and ``coupling``: for one
+key a single zero-weight coupling row), all from ``shadingrig.fit.internal``.
 Prints
 
 (a) one key end to end: ``fit_rig`` on the case (G-buffers, seeding, the five
@@ -16,7 +15,7 @@ Prints
 (b) solvers on one fixed stage at full size (``DEFAULT_SCHEDULE[--stage]``'s
     margin, mask softness and ridge at the full-size level; default 3, the
     first full-size stage the fitter runs), all from
-    the same raw0 on the same residual (``fit._residual.residual``: hinge,
+    the same raw0 on the same residual (``fit.internal.residual``: hinge,
     ridge and the coupling rows, zero-weight for one key):
     Optimistix LM through ``run_stage``; scipy ``least_squares(method="trf")``
     with the jitted residual and ``jax.jit(jax.jacfwd(residual))`` of the

@@ -23,10 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from shadingrig.render import gbuffer, render_tones
-from shadingrig.render._gbuffer import GBuffer
-from shadingrig.rigs import Mesh
-from shadingrig.rigs import Rig
+from shadingrig.render import GBuffer, gbuffer, render_tones
+from shadingrig.rigs import Mesh, Rig
 
 from ._fit import KeySpec
 from ._report import PairReport
@@ -85,43 +83,44 @@ def between_keys(
     """
     if rig.drive != "light":
         return []
-    gbuffers = dict(gbuffers or {})
+    gbuffers = dict(gbuffers or {})  # a copy: what is traced here for key A's camera is reused by its other pairs
     show = rig.replace(toon=rig.toon.replace(outline_threshold=None))
-    plain = show.replace(edits=())
-    ts_strip = sweep_ts(strip)
-    ts_sweep = sweep_ts(lights, include_ends=True)
     out: list[PairReport] = []
     for i, j in key_pairs(keys):
-        ka, kb = keys[i], keys[j]
-        pa = ka.paintings[0]
-        cam = pa.camera
-        gb = gbuffers.get(pa.name)
-        if gb is None:
-            gb = gbuffer(mesh, cam, backend, light=ka.light if rig.toon.cast_shadows else None)
-            gbuffers[pa.name] = gb
-        la, lb = np.asarray(ka.light, np.float64), np.asarray(kb.light, np.float64)
-        strip_lights = slerp(la, lb, ts_strip)
-        sweep_lights = slerp(la, lb, ts_sweep)
-        rig_strip = _tones_along(show, mesh, cam, gb, strip_lights, backend)
-        plain_strip = _tones_along(plain, mesh, cam, gb, strip_lights, backend)
-        rig_sweep = _tones_along(show, mesh, cam, gb, sweep_lights, backend)
-        plain_sweep = _tones_along(plain, mesh, cam, gb, sweep_lights, backend)
-        same_cam = [p for p in kb.paintings if p.camera == cam and np.shape(p.labels) == np.shape(pa.labels)]
-        if same_cam:
-            end_b, painted_b, label_b = np.asarray(same_cam[0].labels), True, f"{kb.name} painted"
-        else:
-            end_b, painted_b, label_b = rig_sweep[-1], False, f"{kb.name} (rig; painted from another camera)"
-        ends = (np.asarray(pa.labels), end_b, plain_sweep[0], plain_sweep[-1])
-        out.append(
-            PairReport(
-                a=ka.name, b=kb.name, camera=pa.name, angle_deg=angle_deg(la, lb), ts=ts_strip,
-                rig=rig_strip, plain=plain_strip, ends=ends, end_labels=(f"{ka.name} painted", label_b),
-                ends_painted=(True, painted_b), mesh_mask=np.asarray(gb.mask, bool), sweep_lights=int(lights),
-                stability=stability(rig_sweep), plain_stability=stability(plain_sweep),
-                flicker=flicker(rig_sweep), middle=rig_sweep[len(rig_sweep) // 2],
-            )
-        )
+        pa = keys[i].paintings[0]
+        if pa.name not in gbuffers:
+            gbuffers[pa.name] = gbuffer(mesh, pa.camera, backend, light=keys[i].light if rig.toon.cast_shadows else None)
+        out.append(_pair_report(show, mesh, keys[i], keys[j], gbuffers[pa.name], backend, strip, lights))
     return out
+
+
+def _pair_report(show: Rig, mesh: Mesh, ka: KeySpec, kb: KeySpec, gb: GBuffer, backend: str, strip: int, lights: int
+                 ) -> PairReport:
+    """The strip and the stability figures of one pair, from key A's first painting's camera (G-buffer ``gb``)."""
+    plain = show.replace(edits=())
+    pa = ka.paintings[0]
+    cam = pa.camera
+    la, lb = np.asarray(ka.light, np.float64), np.asarray(kb.light, np.float64)
+    strip_lights = slerp(la, lb, sweep_ts(strip))
+    sweep_lights = slerp(la, lb, sweep_ts(lights, include_ends=True))
+    rig_strip = _tones_along(show, mesh, cam, gb, strip_lights, backend)
+    plain_strip = _tones_along(plain, mesh, cam, gb, strip_lights, backend)
+    rig_sweep = _tones_along(show, mesh, cam, gb, sweep_lights, backend)
+    plain_sweep = _tones_along(plain, mesh, cam, gb, sweep_lights, backend)
+    # key B's end is its own painting where it has one from this camera; else the rig at its light
+    same_cam = [p for p in kb.paintings if p.camera == cam and np.shape(p.labels) == np.shape(pa.labels)]
+    if same_cam:
+        end_b, painted_b, label_b = np.asarray(same_cam[0].labels), True, f"{kb.name} painted"
+    else:
+        end_b, painted_b, label_b = rig_sweep[-1], False, f"{kb.name} (rig; painted from another camera)"
+    ends = (np.asarray(pa.labels), end_b, plain_sweep[0], plain_sweep[-1])
+    return PairReport(
+        a=ka.name, b=kb.name, camera=pa.name, angle_deg=angle_deg(la, lb), ts=sweep_ts(strip),
+        rig=rig_strip, plain=plain_strip, ends=ends, end_labels=(f"{ka.name} painted", label_b),
+        ends_painted=(True, painted_b), mesh_mask=np.asarray(gb.mask, bool), sweep_lights=int(lights),
+        stability=stability(rig_sweep), plain_stability=stability(plain_sweep),
+        flicker=flicker(rig_sweep), middle=rig_sweep[len(rig_sweep) // 2],
+    )
 
 
 def stability_rows(pairs: Sequence[PairReport]) -> list[dict[str, Any]]:

@@ -15,7 +15,7 @@ data); every path in it is relative to the job file::
                     "target": "paint/key_left.png",
                     "frame": 10}],                      # optional
      "fit": {"max_edits": 8, "free": ["position", "gain", "size"], "min_iou": 0.9,
-             "backend": "mitsuba", "seed": 0, "...": "other keys pass through to the solver"}}
+             "backend": "mitsuba", "...": "the solver's settings: see FitOptions"}}
 
 :func:`load_job` reports every problem at once, each with its JSON path
 (``keyframes[1].light has zero length: ...``), as a :class:`JobError`.
@@ -39,24 +39,21 @@ import jsonschema
 import numpy as np
 from jaxtyping import Float
 
-from ..render._camera import Camera
-from ..rigs._atomic import write_text_atomic
-from ..rigs._jsonfile import read_json
-from ..rigs._errors import ProblemsError, ShadingRigError, why_not_a_file
-from ..rigs._lights import normalize_light
-from ..rigs._limits import NAME_MAX
-from ..rigs._rig import KEY_PARAMS, Toon
-from ..rigs._schema import SAME_LIGHT_EPS, json_path
+from shadingrig.render import Camera
+from shadingrig.rigs import (KEY_PARAMS, PARAMETER, ShadingRigError, Toon, json_value, normalize_light, toon_from_dict,
+                             toon_problems, write_text_atomic)
+from shadingrig.rigs._errors import ProblemsError, why_not_a_file
+from shadingrig.rigs._jsonfile import read_json
+from shadingrig.rigs._limits import NAME_MAX
+from shadingrig.rigs._schema import SAME_LIGHT_EPS, json_path
+
+from ._params import DEFAULT_FREE
 from ._targets import TONE_NAMES
 
 Backend = Literal["mitsuba", "embree"]
 
 BACKEND_NAMES: tuple[str, ...] = ("mitsuba", "embree")
 """G-buffer backends a job may name (``render.BACKENDS``)."""
-
-DEFAULT_FREE: tuple[str, ...] = ("position", "gain", "size", "rotation", "bend", "bulge", "anisotropy", "sharpness")
-"""The edit parameters a fit frees by default (``radius`` and ``normal_smoothing`` stay at their defaults)."""
-
 
 
 class JobError(ProblemsError):
@@ -77,11 +74,11 @@ class FitOptions:
 
     - ``max_edits``: most edits the fit may place, ≥ 1 (default 8).
     - ``free``: the edit parameters the fit optimises (names from MODEL.md's
-      table, ``rigs.KEY_PARAMS``); the others stay at their defaults.
+      table, ``rigs.KEY_PARAMS``; default ``fit._params.DEFAULT_FREE``); the
+      others keep their seeded (or ``init``) values.
     - ``min_iou``: shadow IoU in [0, 1] a key must reach for the fit to call it
       converged (default 0.9).
     - ``backend``: G-buffer backend, ``"mitsuba"`` (default) or ``"embree"``.
-    - ``seed``: random seed of the fit (initialisation, restarts).
     - ``loo``: whether jobs with 3 keys or more are refitted without each key and
       scored there (leave-one-key-out, K extra fits; default true).
     - ``reseed_rounds``, ``min_region_fraction``, ``prune_fraction``: the
@@ -102,7 +99,9 @@ class FitOptions:
     - ``one_edit_per_region``: one edit per painted region (matched across keys),
       no re-seeding where the rig is still wrong (``reseed_rounds`` 0).
 
-    A key of the block not named here is refused ("did you mean ...").
+    A key of the block not named here is refused ("did you mean ..."), but for ``seed``: job files
+    written by earlier versions carry ``"seed": 0``, and the fit has nothing random for a seed to set,
+    so it is read and dropped.
 
     Constructing one checks every value and raises ``ShadingRigError``.
     """
@@ -111,7 +110,6 @@ class FitOptions:
     free: tuple[str, ...] = DEFAULT_FREE
     min_iou: float = 0.9
     backend: Backend = "mitsuba"
-    seed: int = 0
     loo: bool = True
     reseed_rounds: int | None = None
     min_region_fraction: float | None = None
@@ -124,7 +122,7 @@ class FitOptions:
     one_edit_per_region: bool = False
 
     def __post_init__(self) -> None:
-        problems = _fit_problems(self.max_edits, self.free, self.min_iou, self.backend, self.seed, "fit")
+        problems = _fit_problems(self.max_edits, self.free, self.min_iou, self.backend, "fit")
         problems += _names_problems(self.names)
         if not isinstance(self.lock, tuple) or not all(isinstance(n, str) and n for n in self.lock):
             problems.append(f"fit.lock must be a list of edit names, got {list(self.lock) if isinstance(self.lock, tuple) else self.lock!r}")
@@ -147,12 +145,12 @@ class FitOptions:
                             f"(it says {self.reseed_rounds!r})")
         if problems:
             raise ShadingRigError("; ".join(problems))
+        # normalise what JSON gives (lists, ints) to the fields' types; frozen, hence object.__setattr__
         for name in RANGE_LIMITS:
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
         object.__setattr__(self, "free", tuple(self.free))
         object.__setattr__(self, "max_edits", int(self.max_edits))
-        object.__setattr__(self, "seed", int(self.seed))
         object.__setattr__(self, "min_iou", float(self.min_iou))
         if r is not None:
             object.__setattr__(self, "reseed_rounds", int(r))
@@ -164,6 +162,7 @@ class FitOptions:
     def from_dict(cls, d: Mapping[str, Any] | None) -> "FitOptions":
         """Read a ``"fit"`` block; a key that is not a field is a ``ShadingRigError`` with a hint."""
         d = dict(d or {})
+        d.pop(LEGACY_SEED, None)  # nothing in the fit is random: see the class docstring
         known = [f.name for f in fields(cls)]
         unknown = [k for k in d if k not in known]
         if unknown:
@@ -189,7 +188,6 @@ class FitOptions:
             "free": list(self.free),
             "min_iou": self.min_iou,
             "backend": self.backend,
-            "seed": self.seed,
             "loo": self.loo,
         }
         for name in ("reseed_rounds", "min_region_fraction", "prune_fraction"):
@@ -207,13 +205,18 @@ class FitOptions:
         return d
 
 
+LEGACY_SEED = "seed"
+"""The ``fit`` key older job files carry and ``FitOptions.from_dict`` drops (nothing in the fit is random)."""
+
 RANGE_LIMITS: dict[str, tuple[float, float, bool, str]] = {
-    "gain_range": (0.0, 4.0, False, "|gain|"),
-    "size_range": (0.0, 1.0, True, "size (units of π radians)"),
+    "gain_range": (0.0, PARAMETER["gain"].high, False, "|gain|"),
+    "size_range": (PARAMETER["size"].low, PARAMETER["size"].high, PARAMETER["size"].low_open, "size (units of π radians)"),
     "locator_distance": (0.0, 2.0, False, "the locator's distance from the surface (bounding-box diagonals)"),
 }
 """Per artist's limit of a job's ``fit`` block: the widest ``[lo, hi]`` it may say, whether ``lo`` itself is
-excluded (a size of 0 is no edit), and what it limits. A range is ``[min, max]`` with ``min < max``."""
+excluded (a size of 0 is no edit), and what it limits. A range is ``[min, max]`` with ``min < max``. Gain and
+size are bounded by MODEL.md's table (``rigs.PARAMETER``); the locator's distance is the fitter's own (its
+default shell is ``[SHELL_MIN, SHELL_MAX]``, ``fit._shell``)."""
 
 
 def _range_problems(name: str, value: Any) -> list[str]:
@@ -285,7 +288,7 @@ class Keyframe:
 
     def __post_init__(self) -> None:
         light = np.array(self.light, dtype=np.float64).reshape(3)
-        light.setflags(write=False)
+        light.setflags(write=False)  # a frozen dataclass holding a writable array would not be frozen
         object.__setattr__(self, "light", light)
 
     def __eq__(self, other: object) -> bool:
@@ -299,7 +302,7 @@ class Keyframe:
             and self.frame == other.frame
         )
 
-    __hash__ = None  # type: ignore[assignment]
+    __hash__ = None  # type: ignore[assignment]  # equality compares arrays: unhashable, as a list is
 
 
 @dataclass(frozen=True)
@@ -398,7 +401,7 @@ def _finite_problems(data: Any, parts: list[Any]) -> list[str]:
     return []
 
 
-def _fit_problems(max_edits: Any, free: Any, min_iou: Any, backend: Any, seed: Any, where: str) -> list[str]:
+def _fit_problems(max_edits: Any, free: Any, min_iou: Any, backend: Any, where: str) -> list[str]:
     out: list[str] = []
     if isinstance(max_edits, bool) or not isinstance(max_edits, (int, np.integer)) or max_edits < 1:
         out.append(f"{where}.max_edits must be a whole number ≥ 1, got {max_edits!r}")
@@ -416,8 +419,6 @@ def _fit_problems(max_edits: Any, free: Any, min_iou: Any, backend: Any, seed: A
         out.append(f"{where}.min_iou must be a number in [0, 1], got {min_iou!r}")
     if backend not in BACKEND_NAMES:
         out.append(f"{where}.backend must be one of {', '.join(map(repr, BACKEND_NAMES))}, got {backend!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        out.append(f"{where}.seed must be a whole number, got {seed!r}")
     return out
 
 
@@ -450,29 +451,12 @@ def deep_merge(base: Any, over: Any) -> Any:
 
 
 def _copy(v: Any) -> Any:
+    # the merge shares nothing with its inputs: a caller may change the result, or either input, afterwards
     if isinstance(v, Mapping):
         return {k: _copy(x) for k, x in v.items()}
     if isinstance(v, list):
         return [_copy(x) for x in v]
     return v
-
-
-def _toon_from_dict(t: Mapping[str, Any]) -> Toon:
-    d = Toon()
-
-    def rgb(v: Any, default: tuple[float, float, float]) -> tuple[float, float, float]:
-        return default if v is None else (float(v[0]), float(v[1]), float(v[2]))
-
-    return Toon(
-        shadow_threshold=float(t.get("shadow_threshold", d.shadow_threshold)),
-        highlight_threshold=None if t.get("highlight_threshold") is None else float(t["highlight_threshold"]),
-        outline_threshold=None if t.get("outline_threshold") is None else float(t["outline_threshold"]),
-        cast_shadows=bool(t.get("cast_shadows", d.cast_shadows)),
-        base_color=rgb(t.get("base_color"), d.base_color),
-        shade_intensity=float(t.get("shade_intensity", d.shade_intensity)),
-        highlight_intensity=float(t.get("highlight_intensity", d.highlight_intensity)),
-        outline_color=rgb(t.get("outline_color"), d.outline_color),
-    )
 
 
 def _read_json(path: Path) -> Any:
@@ -535,114 +519,24 @@ def job_from_dict(
 
 
 def _build_job(data: Mapping[str, Any], path: Path, require_targets: bool) -> Job:
-    source = str(path)
-    base = path.parent
-    problems: list[str] = []
-    up = data.get("up", "Y")
-
-    mesh_path = _resolved(base / data["mesh"])
-    if not mesh_path.is_file():
-        what = why_not_a_file(mesh_path, "a mesh file")
-        problems.append(f"mesh: {mesh_path} {what}: fix the path (relative to the job file)")
-
-    toon = _toon_from_dict(data.get("toon", {}))
-    targets = data.get("targets", {})
-    tones = int(targets.get("tones", 2))
-    if toon.highlight_threshold is not None and toon.highlight_threshold <= toon.shadow_threshold:
-        problems.append(
-            f"toon.highlight_threshold ({toon.highlight_threshold}) must be greater than "
-            f"toon.shadow_threshold ({toon.shadow_threshold}), or null to turn highlights off"
-        )
-    if tones == 3 and toon.highlight_threshold is None:
-        problems.append("targets.tones is 3 but toon.highlight_threshold is null: set a highlight threshold (e.g. 0.8) or paint 2 tones")
-    if tones == 2 and toon.highlight_threshold is not None:
-        problems.append(
-            "targets.tones is 2 but toon.highlight_threshold is set: paint 3 tones (targets.tones: 3) "
-            "or set toon.highlight_threshold to null"
-        )
-
-    palette = None
-    raw_palette = targets.get("palette")
-    if raw_palette is not None:
-        needed = TONE_NAMES[tones]
-        missing = [n for n in needed if n not in raw_palette]
-        if missing:
-            problems.append(
-                f"targets.palette has no {' or '.join(repr(m) for m in missing)} colour: "
-                f"with {tones} tones give {', '.join(needed)} as [r, g, b] in 0-1"
-            )
-        palette = {n: tuple(float(c) for c in raw_palette[n]) for n in TONE_NAMES[3] if n in raw_palette}
-
-    cam_data = data["camera"]
-    camera: Camera | None
-    try:
-        camera = Camera.from_dict(cam_data, where="camera")
-    except ShadingRigError as e:
-        camera = None
-        problems.append(str(e))
-
-    keyframes: list[Keyframe] = []
-    seen: dict[str, int] = {}
-    lights: list[tuple[int, np.ndarray, Any]] = []
-    for i, kf in enumerate(data["keyframes"]):
-        where = f"keyframes[{i}]"
-        name = kf["name"]
-        if name in seen:
-            problems.append(f"{where}.name {name!r} is already the name of keyframes[{seen[name]}]: keyframe names must be unique (they name files)")
-        seen.setdefault(name, i)
-
-        light: np.ndarray | None
-        try:
-            light = normalize_light(kf["light"], up, where=f"{where}.light")  # a unit vector is kept bit for bit
-        except ShadingRigError as e:
-            light = None
-            problems.append(str(e))
-
-        kcam: Camera | None = camera
-        if "camera" in kf:
-            try:
-                kcam = Camera.from_dict({**cam_data, **kf["camera"]}, where=f"{where}.camera (merged over camera)")
-            except ShadingRigError as e:
-                kcam = None
-                problems.append(str(e))
-
-        target: Path | None = None
-        if "target" in kf:
-            target = _resolved(base / kf["target"])
-            if require_targets and not target.is_file():
-                problems.append(
-                    f"{where}.target: {target} {why_not_a_file(target, 'an image')}: paint it over the template from "
-                    "`shadingrig paintover` (paths are relative to the job file)"
-                )
-        elif require_targets:
-            problems.append(f"{where}.target is missing: give the painted PNG (render a template to paint over with `shadingrig paintover`)")
-
-        frame = None if kf.get("frame") is None else float(kf["frame"])
-        if light is not None:
-            for j, other, other_frame in lights:
-                if np.linalg.norm(light - other) < SAME_LIGHT_EPS and frame != other_frame:
-                    problems.append(
-                        f"{where} has the light of keyframes[{j}] but frame {frame} instead of {other_frame}: "
-                        "keyframes that share a light are fitted as one key, so give them one frame"
-                    )
-                    break
-            lights.append((i, light, frame))
-        if light is not None and kcam is not None:
-            keyframes.append(Keyframe(name=name, light=light, camera=kcam, target_path=target, frame=frame))
-
+    """The ``Job`` of a schema-valid job object; every problem a schema cannot see, at once, as a ``JobError``."""
+    problems: list[str] = []  # each step below adds what it finds, in the order the file reads
+    mesh_path = _mesh_path(path.parent, data["mesh"], problems)
+    toon, tones = _toon_and_tones(data, problems)
+    palette = _palette(data.get("targets", {}).get("palette"), tones, problems)
+    camera = _camera(data["camera"], "camera", problems)
+    keyframes = _keyframes(data, path.parent, camera, require_targets, problems)
     fit = data.get("fit", {})
-    fit_problems = _fit_problems(
-        fit.get("max_edits", 8), fit.get("free", DEFAULT_FREE), fit.get("min_iou", 0.9), fit.get("backend", "mitsuba"), fit.get("seed", 0), "fit"
-    )
-    problems += fit_problems
+    problems += _fit_problems(fit.get("max_edits", 8), fit.get("free", DEFAULT_FREE), fit.get("min_iou", 0.9),
+                              fit.get("backend", "mitsuba"), "fit")
     if problems:
-        raise JobError(source, problems)
-    assert camera is not None
+        raise JobError(str(path), problems)
+    assert camera is not None  # a camera that cannot be built is a problem above
     return Job(
         path=path,
         name=data.get("name") or default_job_name(path, mesh_path),
         mesh_path=mesh_path,
-        up=up,
+        up=data.get("up", "Y"),
         camera=camera,
         toon=toon,
         tones=tones,
@@ -653,21 +547,111 @@ def _build_job(data: Mapping[str, Any], path: Path, require_targets: bool) -> Jo
     )
 
 
+def _mesh_path(base: Path, mesh: str, problems: list[str]) -> Path:
+    mesh_path = _resolved(base / mesh)
+    if not mesh_path.is_file():
+        what = why_not_a_file(mesh_path, "a mesh file")
+        problems.append(f"mesh: {mesh_path} {what}: fix the path (relative to the job file)")
+    return mesh_path
+
+
+def _toon_and_tones(data: Mapping[str, Any], problems: list[str]) -> tuple[Toon, int]:
+    """The toon block (checked by the job's schema already) and the painted tone count, and whether they agree:
+    three tones need a highlight band, two tones none."""
+    toon = toon_from_dict(data.get("toon", {}), check=False)
+    tones = int(data.get("targets", {}).get("tones", 2))
+    problems += toon_problems(toon)
+    if tones == 3 and toon.highlight_threshold is None:
+        problems.append("targets.tones is 3 but toon.highlight_threshold is null: set a highlight threshold (e.g. 0.8) or paint 2 tones")
+    if tones == 2 and toon.highlight_threshold is not None:
+        problems.append(
+            "targets.tones is 2 but toon.highlight_threshold is set: paint 3 tones (targets.tones: 3) "
+            "or set toon.highlight_threshold to null"
+        )
+    return toon, tones
+
+
+def _palette(raw: Mapping[str, Any] | None, tones: int, problems: list[str]) -> dict[str, tuple[float, ...]] | None:
+    """The targets' palette (tone name → colour), which must give every painted tone a colour; ``None``: greys."""
+    if raw is None:
+        return None
+    needed = TONE_NAMES[tones]
+    missing = [n for n in needed if n not in raw]
+    if missing:
+        problems.append(
+            f"targets.palette has no {' or '.join(repr(m) for m in missing)} colour: "
+            f"with {tones} tones give {', '.join(needed)} as [r, g, b] in 0-1"
+        )
+    return {n: tuple(float(c) for c in raw[n]) for n in TONE_NAMES[3] if n in raw}
+
+
+def _camera(cam: Mapping[str, Any], where: str, problems: list[str]) -> Camera | None:
+    try:
+        return Camera.from_dict(cam, where=where)
+    except ShadingRigError as e:
+        problems.append(str(e))
+        return None
+
+
+def _keyframes(data: Mapping[str, Any], base: Path, camera: Camera | None, require_targets: bool,
+               problems: list[str]) -> list[Keyframe]:
+    """Every keyframe that can be built (a light and a camera); what is wrong with each, in ``problems``."""
+    keyframes: list[Keyframe] = []
+    seen: dict[str, int] = {}
+    lights: list[tuple[int, np.ndarray, float | None]] = []
+    for i, kf in enumerate(data["keyframes"]):
+        where = f"keyframes[{i}]"
+        name = kf["name"]
+        if name in seen:
+            problems.append(f"{where}.name {name!r} is already the name of keyframes[{seen[name]}]: keyframe names must be unique (they name files)")
+        seen.setdefault(name, i)
+        light = _light(kf["light"], data.get("up", "Y"), f"{where}.light", problems)
+        kcam = camera
+        if "camera" in kf:
+            kcam = _camera({**data["camera"], **kf["camera"]}, f"{where}.camera (merged over camera)", problems)
+        target = _target(base, kf, where, require_targets, problems)
+        frame = None if kf.get("frame") is None else float(kf["frame"])
+        if light is not None:
+            problems += _shared_light_problems(where, light, frame, lights)
+            lights.append((i, light, frame))
+        if light is not None and kcam is not None:
+            keyframes.append(Keyframe(name=name, light=light, camera=kcam, target_path=target, frame=frame))
+    return keyframes
+
+
+def _light(value: Any, up: str, where: str, problems: list[str]) -> np.ndarray | None:
+    try:
+        return normalize_light(value, up, where=where)  # a unit vector is kept bit for bit
+    except ShadingRigError as e:
+        problems.append(str(e))
+        return None
+
+
+def _target(base: Path, kf: Mapping[str, Any], where: str, require_targets: bool, problems: list[str]) -> Path | None:
+    if "target" not in kf:
+        if require_targets:
+            problems.append(f"{where}.target is missing: give the painted PNG (render a template to paint over with `shadingrig paintover`)")
+        return None
+    target = _resolved(base / kf["target"])
+    if require_targets and not target.is_file():
+        problems.append(
+            f"{where}.target: {target} {why_not_a_file(target, 'an image')}: paint it over the template from "
+            "`shadingrig paintover` (paths are relative to the job file)"
+        )
+    return target
+
+
+def _shared_light_problems(where: str, light: np.ndarray, frame: float | None,
+                           earlier: Sequence[tuple[int, np.ndarray, float | None]]) -> list[str]:
+    """Keyframes of one light are one key of the rig (``group_keyframes_by_light``), which has one frame."""
+    for j, other, other_frame in earlier:
+        if np.linalg.norm(light - other) < SAME_LIGHT_EPS and frame != other_frame:
+            return [f"{where} has the light of keyframes[{j}] but frame {frame} instead of {other_frame}: "
+                    "keyframes that share a light are fitted as one key, so give them one frame"]
+    return []
+
+
 # --------------------------------------------------------------------------- writing
-
-
-def _plain(obj: Any) -> Any:
-    if isinstance(obj, Mapping):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return obj.as_posix()
-    return obj
 
 
 def _rel(p: Path, base_dir: Path) -> str:
@@ -729,7 +713,8 @@ def dumps_job(data: Any, indent: int = 2) -> str:
             return "[\n" + ",\n".join(pad + enc(x, level + 1) for x in v) + "\n" + end + "]"
         return json.dumps(v, allow_nan=False)
 
-    return enc(_plain(data), 0) + "\n"
+    # non-finite numbers are kept for json.dumps(allow_nan=False) to refuse: a job file never holds one
+    return enc(json_value(data, non_finite="keep"), 0) + "\n"
 
 
 # --------------------------------------------------------------------------- keys

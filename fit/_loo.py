@@ -25,9 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from shadingrig.render._gbuffer import GBuffer
-from shadingrig.rigs import Mesh
-from shadingrig.rigs import Rig, ShadingRigError, Toon
+from shadingrig.render import GBuffer
+from shadingrig.rigs import Mesh, Rig, ShadingRigError, Toon
 
 from ._fit import FitOutcome, FitSettings, KeySpec, Progress
 
@@ -57,20 +56,18 @@ def leave_one_key_out(
     keys: Sequence[KeySpec],
     toon: Toon,
     *,
-    up: str = "Y",
-    settings: FitSettings = FitSettings(),
-    init: Rig | None = None,
-    progress: Progress | None = None,
     fit: Callable[..., FitOutcome] | None = None,
     gbuffers: Mapping[str, GBuffer] | None = None,
+    progress: Progress | None = None,
+    **fit_args: Any,
 ) -> list[dict[str, Any]]:
     """Refit without each key in turn and score the refit at the key left out.
 
-    **Arguments:** as ``fit_rig``'s (``mesh``, ``keys``, ``toon``, ``up``,
-    ``settings``, ``init``), and ``progress`` for the events of the module
-    docstring; ``fit`` replaces ``fit_rig`` (tests, benchmarks); ``gbuffers``: full-size
-    G-buffers by painting name to score with (``FitOutcome.gbuffers``; traced here where
-    missing, at the key's light where the toon casts shadows).
+    **Arguments:** ``mesh``, ``keys``, ``toon`` and ``fit_args`` (``up``, ``settings``, ``init``) are
+    ``fit_rig``'s, handed to every refit as they are; ``progress`` gets the events of the module
+    docstring; ``fit`` replaces ``fit_rig`` (tests, benchmarks); ``gbuffers``: full-size G-buffers by
+    painting name to score with (``FitOutcome.gbuffers``; traced here where missing, with ``settings``'
+    backend, at the key's light where the toon casts shadows).
 
     **Returns:** one row per key, in ``keys`` order: ``key`` (its name),
     ``iou`` and ``accuracy`` at its light (the worst of its paintings),
@@ -84,35 +81,42 @@ def leave_one_key_out(
     if fit is None:
         from . import _fit
 
-        fit = _fit.fit_rig
+        fit = _fit.fit_rig  # looked up when called: a stand-in put in fit._fit is the one that runs
+    backend = fit_args.get("settings", FitSettings()).backend
     out = []
     n = len(keys)
     for i, key in enumerate(keys):
-        t0 = time.perf_counter()
         if progress:
             progress({"event": "loo", "key": key.name, "index": i, "of": n})
         inner = None if progress is None else _tagged(progress, key.name)
         others = [k for j, k in enumerate(keys) if j != i]
-        try:
-            outcome = fit(mesh, others, toon, up=up, settings=settings, init=init, name=None, progress=inner)
-            per = _scored(outcome.rig, mesh, key, settings.backend, gbuffers or {})
-        except ShadingRigError as e:  # the fit itself stands: say why this refit could not be made
-            row = {"key": key.name, "iou": None, "accuracy": None, "seconds": round(time.perf_counter() - t0, 3),
-                   "edits": None, "paintings": [], "error": str(e)}
-        else:
-            row = {
-                "key": key.name,
-                "iou": min(r["iou"] for r in per),
-                "accuracy": min(r["accuracy"] for r in per),
-                "seconds": round(time.perf_counter() - t0, 3),
-                "edits": len(outcome.rig.edits),
-                "paintings": per,
-            }
+        row = _refit_row(fit, mesh, others, toon, key, backend, gbuffers or {}, fit_args, inner)
         out.append(row)
         if progress:
             progress({"event": "loo_result", "key": key.name, "index": i, "of": n, "iou": row["iou"],
                       "accuracy": row["accuracy"], "seconds": row["seconds"], "error": row.get("error")})
     return out
+
+
+def _refit_row(fit: Callable[..., FitOutcome], mesh: Mesh, others: Sequence[KeySpec], toon: Toon, key: KeySpec,
+               backend: str, gbuffers: Mapping[str, GBuffer], fit_args: Mapping[str, Any],
+               progress: Progress | None) -> dict[str, Any]:
+    """The row of ``key`` left out: the rig fitted to ``others``, scored at ``key``'s light."""
+    t0 = time.perf_counter()
+    try:
+        outcome = fit(mesh, others, toon, name=None, progress=progress, **fit_args)
+        per = _scored(outcome.rig, mesh, key, backend, gbuffers)
+    except ShadingRigError as e:  # the fit itself stands: say why this refit could not be made
+        return {"key": key.name, "iou": None, "accuracy": None, "seconds": round(time.perf_counter() - t0, 3),
+                "edits": None, "paintings": [], "error": str(e)}
+    return {
+        "key": key.name,
+        "iou": min(r["iou"] for r in per),
+        "accuracy": min(r["accuracy"] for r in per),
+        "seconds": round(time.perf_counter() - t0, 3),
+        "edits": len(outcome.rig.edits),
+        "paintings": per,
+    }
 
 
 def _tagged(progress: Progress, left_out: str) -> Progress:

@@ -17,14 +17,17 @@ outside the surface it pushes). The gain's sign ``s_e`` is the edit's own
 (the sign of its starting gain): an edit never flips from light to shadow, it
 fades. Every other parameter::
 
-    size     = s_min + (1 − s_min) σ(raw)   ∈ (s_min, 1)
+    size     = s_min + (s_max − s_min) σ(raw)   ∈ (s_min, s_max) ⊆ (0, 1]
     rotation = raw · 180/π              (degrees; raw in radians)
     bend, bulge = tanh(raw)             ∈ (−1, 1)
     anisotropy  = 0.98 σ(raw)           ∈ (0, 0.98)
     sharpness, normal_smoothing = σ(raw) ∈ (0, 1)
     radius   = D · exp(raw)             > 0
 
-with σ the logistic function. Parameters that are not free are fixed arrays.
+with σ the logistic function. The ranges are MODEL.md's (``rigs.PARAMETER``: 0.98 is anisotropy's
+``high``), open where a bijection cannot reach its end; gain and size are held within the fitter's own
+(``GAIN_MAX``, ``SIZE_MIN``; the artist's limits, ``Scale``). Parameters that are not free are fixed
+arrays. docs/fitter.md says why the fitter reparameterises rather than clips.
 """
 
 from __future__ import annotations
@@ -32,40 +35,44 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from shadingrig.render._model import EditParams
-from shadingrig.rigs import KEY_PARAMS
+from shadingrig.render import EditParams
+from shadingrig.rigs import KEY_PARAMS, PARAMETER
 
 from ._shell import SHELL_MAX, SHELL_MIN, Shell, outer_radius, outer_radius_np
+from ._values import EditValues
 
 SIZE_MIN = 0.01
 """The smallest size the fitter reaches (π/100 rad); MODEL.md allows (0, 1]."""
 
-PARAM_NAMES: tuple[str, ...] = KEY_PARAMS
-"""Every fittable parameter of an edit (MODEL.md's table less ``pivot``)."""
-
-DEFAULT_FREE: tuple[str, ...] = ("position", "gain", "size", "rotation", "bend", "bulge", "anisotropy", "sharpness")
+DEFAULT_FREE: tuple[str, ...] = tuple(n for n in KEY_PARAMS if n not in ("radius", "normal_smoothing"))
+"""The edit parameters a fit frees by default (a job's ``fit.free``): all but ``radius`` and
+``normal_smoothing``, which keep their seeded values (docs/fitter.md, "Free parameters")."""
 
 GAIN_MAX = 3.0
 """The largest gain magnitude the fitter reaches (MODEL.md allows 4: a readable rig needs less)."""
+
+ANISOTROPY_MAX = PARAMETER["anisotropy"].high
+"""MODEL.md's largest anisotropy (0.98): the logistic map's upper end."""
 
 _EPS = 1e-6
 
 
 def width(name: str) -> int:
     """Raw numbers a parameter takes (3 for ``position``)."""
-    return 3 if name == "position" else 1
+    return PARAMETER[name].width
 
 
 def check_free(free: Sequence[str]) -> tuple[str, ...]:
-    """Validate and order a list of free parameter names (file order of ``PARAM_NAMES``)."""
-    unknown = [f for f in free if f not in PARAM_NAMES]
+    """Validate and order a list of free parameter names (the table's order, ``rigs.KEY_PARAMS``)."""
+    unknown = [f for f in free if f not in KEY_PARAMS]
     if unknown:
-        raise ValueError(f"unknown free parameters {unknown}: choose from {', '.join(PARAM_NAMES)}")
-    return tuple(n for n in PARAM_NAMES if n in free)
+        raise ValueError(f"unknown free parameters {unknown}: choose from {', '.join(KEY_PARAMS)}")
+    return tuple(n for n in KEY_PARAMS if n in free)
 
 
 class Scale(NamedTuple):
@@ -80,7 +87,7 @@ class Scale(NamedTuple):
     gain_min: float = 0.0
     gain_max: float = GAIN_MAX
     size_min: float = SIZE_MIN
-    size_max: float = 1.0
+    size_max: float = PARAMETER["size"].high
     shell_min: float = SHELL_MIN
     shell_max: float = SHELL_MAX
 
@@ -91,6 +98,7 @@ def anchor_frames(directions: Float[np.ndarray, "E 3"]) -> Float[np.ndarray, "E 
     u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
     out = np.zeros((len(u), 3, 3))
     for i, ui in enumerate(u):
+        # crossed with the axis least aligned with u, the tangent is never near zero length
         a = np.zeros(3)
         a[int(np.argmin(np.abs(ui)))] = 1.0
         t1 = np.cross(a, ui)
@@ -115,17 +123,19 @@ def position_to_raw(p: Float[np.ndarray, "*E 3"], anchor: Float[np.ndarray, "*E 
     rel = p - np.asarray(scale.centre, np.float64)
     r = np.linalg.norm(rel, axis=-1)
     u = rel / np.maximum(r, 1e-12)[..., None]
+    # the tangent numbers are u's gnomonic coordinates about the anchor: cos ≥ 0.05 keeps them finite (≤ ~87°)
     cu = np.maximum(np.sum(u * anchor[..., 0, :], axis=-1), 0.05)
     a = np.sum(u * anchor[..., 1, :], axis=-1) / cu
     b = np.sum(u * anchor[..., 2, :], axis=-1) / cu
     v = anchor[..., 0, :] + a[..., None] * anchor[..., 1, :] + b[..., None] * anchor[..., 2, :]
-    u = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    u = v / np.linalg.norm(v, axis=-1, keepdims=True)  # the direction as the numbers give it back (clipped or not)
     h = (r - outer_radius_np(scale.shell, u)) / float(scale.diagonal)
     raw_h = _logit((h - scale.shell_min) / (scale.shell_max - scale.shell_min))
     return np.stack([a, b, raw_h], axis=-1)
 
 
 def _logit(x):
+    # a value at its range's end (a seed's 0 sharpness, an init rig's size 1) has no finite raw number: clip in
     x = np.clip(x, _EPS, 1.0 - _EPS)
     return np.log(x) - np.log1p(-x)
 
@@ -143,6 +153,7 @@ def to_raw(name: str, value: np.ndarray, scale: Scale, anchor: np.ndarray | None
         return position_to_raw(v, anchor, scale)
     if name == "gain":
         g0, g1 = float(scale.gain_min), float(scale.gain_max)
+        # 1e-4, wider than _EPS: a gain seeded at a limit starts with slope σ' ≈ 1e-4 to move on, not 1e-6
         return _logit(np.clip((np.abs(v) - g0) / (g1 - g0), 1e-4, 1 - 1e-4))
     if name == "size":
         s0, s1 = float(scale.size_min), float(scale.size_max)
@@ -152,11 +163,11 @@ def to_raw(name: str, value: np.ndarray, scale: Scale, anchor: np.ndarray | None
     if name in ("bend", "bulge"):
         return np.arctanh(np.clip(v, -1 + 1e-4, 1 - 1e-4))
     if name == "anisotropy":
-        return _logit(v / 0.98)
+        return _logit(v / ANISOTROPY_MAX)
     if name in ("sharpness", "normal_smoothing"):
         return _logit(v)
     if name == "radius":
-        return np.log(np.maximum(v, 1e-9) / d)
+        return np.log(np.maximum(v, 1e-9) / d)  # in diagonals: one raw unit is a factor e at any mesh scale
     raise KeyError(name)
 
 
@@ -174,7 +185,7 @@ def from_raw(name: str, raw: Float[Array, "*E"], scale: Scale) -> Float[Array, "
     if name in ("bend", "bulge"):
         return jnp.tanh(raw)
     if name == "anisotropy":
-        return 0.98 / (1.0 + jnp.exp(-raw))
+        return ANISOTROPY_MAX / (1.0 + jnp.exp(-raw))
     if name in ("sharpness", "normal_smoothing"):
         return 1.0 / (1.0 + jnp.exp(-raw))
     if name == "radius":
@@ -182,13 +193,14 @@ def from_raw(name: str, raw: Float[Array, "*E"], scale: Scale) -> Float[Array, "
     raise KeyError(name)
 
 
-def pack(params: dict[str, np.ndarray], free: Sequence[str], scale: Scale, anchor: np.ndarray | None = None) -> np.ndarray:
-    """Raw array ``(E, P)`` of the free parameters of stacked edit parameters (NumPy)."""
+def pack(values: EditValues, free: Sequence[str], scale: Scale, anchor: Float[np.ndarray, "E 3 3"] | None = None
+         ) -> Float[np.ndarray, "E P"]:
+    """Raw array ``(E, P)`` of the free parameters of one key's edits (NumPy), columns in ``free``'s order."""
     cols = []
     for name in free:
-        r = to_raw(name, params[name], scale, anchor)
+        r = to_raw(name, getattr(values, name), scale, anchor)
         cols.append(r.reshape(r.shape[0], width(name)))
-    return np.concatenate(cols, axis=1) if cols else np.zeros((len(params["gain"]), 0))
+    return np.concatenate(cols, axis=1) if cols else np.zeros((values.count, 0))
 
 
 def unpack_one(
@@ -216,11 +228,4 @@ def unpack_one(
 def unpack(raw: Float[Array, "E P"], fixed: EditParams, anchor: Float[Array, "E 3 3"], free: Sequence[str],
            scale: Scale) -> EditParams:
     """Stacked ``EditParams`` from the raw array (JAX)."""
-    import jax
-
     return jax.vmap(unpack_one, in_axes=(0, 0, 0, None, None))(raw, fixed, anchor, tuple(free), scale)
-
-
-def params_to_numpy(p: EditParams) -> dict[str, np.ndarray]:
-    """A stacked ``EditParams`` as a dict of float64 NumPy arrays."""
-    return {k: np.asarray(v, dtype=np.float64) for k, v in p._asdict().items()}

@@ -12,9 +12,9 @@ the base term plus every locked edit (constant during the solve) and
 
 Residual, three parts:
 
-- per key a squared hinge on the field (ARCHITECTURE.md measured it against
-  a sigmoid residual). With ``y = +1`` where the painting is lit and ``−1``
-  where it is shadow, and a margin ``m`` annealed towards 0::
+- per key a squared hinge on the field (chosen over a sigmoid residual:
+  docs/fitter.md, "The residual"). With ``y = +1`` where the painting is lit
+  and ``−1`` where it is shadow, and a margin ``m`` annealed towards 0::
 
       r_A = w · relu(m − y (S − τ_s))
 
@@ -38,7 +38,7 @@ Residual, three parts:
   them. The rig there plays ``blend(θ_k, θ_l, ½)`` (scalars averaged,
   locators about the pivot, MODEL.md), so these rows depend on both keys.
 
-The rig's cost is minimised block by block (``fit._fit``): key ``k``'s numbers
+The rig's cost is minimised block by block (``fit._solver``): key ``k``'s numbers
 are solved with its neighbours' held, so a coupling row here is
 ``f(θ_ki) − t_q`` with the target ``t_q = f(θ_li)`` given (``Coupling.target``),
 and an in-between row group blends key ``k``'s edit with the neighbour's
@@ -62,14 +62,13 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, Float, Int
 
-from shadingrig.render._model import EditParams, edit_push
+from shadingrig.render import EditParams, edit_push
+from shadingrig.rigs import HIGHLIGHT, LIT, SHADOW
 
-from ._params import GAIN_MAX, Scale, unpack_one, width
+from ._params import ANISOTROPY_MAX, GAIN_MAX, Scale, unpack_one, width
 from ._shell import SHELL_MAX, SHELL_MIN
-
-SHADOW, LIT, HIGHLIGHT = 0, 1, 2
 
 COUPLING_UNITS: dict[str, tuple[float, ...]] = {
     "position": (0.15, 0.15, 0.05),
@@ -151,9 +150,10 @@ def blend_pair(own: EditParams, partner: EditParams, w) -> EditParams:
     rb = jnp.sqrt(jnp.sum((partner.position - po) ** 2))
     su = mix((own.position - po) / ra, (partner.position - po) / rb)
     nu = jnp.sqrt(jnp.sum(su * su))
+    # opposite directions mix to ~0, where none is defined: the plain mix there, as rigs' blend_positions does
     polar = po + mix(ra, rb) * su / jnp.where(nu > 1e-6, nu, 1.0)
     pos = jnp.where(nu > 1e-6, polar, mix(own.position, partner.position))
-    pos = jnp.where(w >= 1.0, own.position, pos)
+    pos = jnp.where(w >= 1.0, own.position, pos)  # a key's own pixels see its own locator bit for bit
     fields = {f: mix(getattr(own, f), getattr(partner, f)) for f in EditParams._fields if f not in ("position", "pivot", "projection")}
     return EditParams(position=pos, pivot=own.pivot, projection=own.projection, **fields)
 
@@ -170,7 +170,7 @@ def _edit_jacobian(raw_i, fixed_i, anchor_i, partner_i, data_g: KeyData, free, s
 
 def _pixel_weight(data_k: KeyData) -> Float[Array, " N"]:
     """The residual's pixel weight: care weight / √N, N the cared-for pixels (costs compare across keys, levels)."""
-    n_real = jnp.maximum(jnp.sum(data_k.weight > 0), 1)
+    n_real = jnp.maximum(jnp.sum(data_k.weight > 0), 1)  # padding (weight 0) does not count; an empty group is 1
     return data_k.weight / jnp.sqrt(n_real.astype(data_k.weight.dtype))
 
 
@@ -195,6 +195,8 @@ def make_pushes_sum(free: tuple[str, ...]):
             return (_one_push(raw_i, fixed_i, anchor_i, partner_i, data, free, scale, softness),
                     _edit_jacobian(raw_i, fixed_i, anchor_i, partner_i, data, free, scale, softness))
 
+        # one jacfwd per edit (P passes over N pixels) instead of JAX differentiating the E-edit sum E times;
+        # jax.linearize then holds these (E, N, P) blocks, the linear map LM applies and transposes
         b, jac = jax.vmap(one)(raw, params, anchor, data.partner)  # (E, N), (E, N, P)
         out = jnp.sum(b * active[:, None], axis=0)
         tan = jnp.einsum("enp,ep->n", jac * active[:, None, None], draw)
@@ -247,10 +249,12 @@ def coupling_features(raw: Float[Array, "... P"], free: tuple[str, ...]) -> Floa
             v = jnp.tanh(r)
         else:
             v = r
+        # the magnitude in gain units (exactly so for the default gain range; under an artist's range it is
+        # σ rescaled alike at every key, which is all a comparison of two keys of one edit needs)
         if name == "gain":
-            v = v * GAIN_MAX  # the magnitude in gain units
+            v = v * GAIN_MAX
         elif name == "anisotropy":
-            v = v * 0.98
+            v = v * ANISOTROPY_MAX
         cols.append(v / units)
         i += w
     return jnp.concatenate(cols, axis=-1)
@@ -303,16 +307,3 @@ def block_field(raw, fixed: Fixed, data: KeyData, pushes_sum, softness=0.0) -> F
     """The field of one key's block (``raw (1, E, P)``) at each of its row groups' pixels."""
     own = _first(fixed.params)
     return jax.vmap(lambda d: d.base + pushes_sum(raw[0], own, fixed.active, fixed.anchor, fixed.scale, d, softness))(data)
-
-
-def hard_labels(s: Float[Array, "*K N"], tau_s: float, tau_h: float | None) -> Int[Array, "*K N"]:
-    """Tones of the field (0 shadow, 1 lit, 2 highlight), without outline."""
-    t = jnp.where(s <= tau_s, SHADOW, LIT)
-    if tau_h is not None:
-        t = jnp.where(s > tau_h, HIGHLIGHT, t)
-    return t
-
-
-def wrong(s, data: KeyData, tau_s, tau_h) -> Bool[Array, "K N"]:
-    """Cared-for pixels whose hard tone differs from the painting."""
-    return (hard_labels(s, tau_s, tau_h) != data.label) & (data.weight > 0)

@@ -27,17 +27,18 @@ import os
 import re
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from shadingrig.render import gbuffer, load_mesh, render_tones
+from shadingrig.render import Mesh, gbuffer, load_mesh, render_tones
 from shadingrig.rigs import Edit, Rig, ShadingRigError, __version__, check_output_folder, write_text_atomic
 
 from ._between import between_keys, stability_rows
 from ._cards import Shot, card_record, describe_edits, locator_xy
-from ._fit import FitSettings, KeySpec, Painting, Progress, fit_rig
+from ._fit import FitOutcome, FitSettings, KeyRecord, KeySpec, Painting, Progress, fit_rig
 from ._job import Job, group_keyframes_by_light, load_job
 from ._loo import MIN_KEYS, leave_one_key_out
 from ._names import lock_by_name
@@ -51,7 +52,8 @@ from ._targets import check_target, read_target
 
 BACK_FACING_WARN = 0.5
 """A keyframe whose camera sees more than this fraction of the mesh's pixels from behind (``n · v < 0``) is warned
-about: the camera is most likely inside the mesh (a fit there reaches IoU 0.77-0.79 without a word)."""
+about: the camera is most likely inside the mesh, and a fit there still looks plausible (docs/fitter.md, "The job
+layer")."""
 
 
 def back_facing_fraction(gb) -> float:
@@ -143,11 +145,11 @@ def keep_earlier_fit(out: Path) -> Path | None:
     taken = [int(p.name) for p in hist.iterdir() if re.fullmatch(r"\d{3,}", p.name)] if hist.is_dir() else []
     number = max(taken, default=0) + 1
     dest = hist / f"{number:03d}"
-    dest.mkdir(parents=True, exist_ok=False)
+    dest.mkdir(parents=True, exist_ok=False)  # never into an existing folder: a fit kept is never overwritten
     for n in present:
         src = out / n
         if n == "rig.json":
-            try:
+            try:  # saved again, not moved: its mesh path is relative to the file, which is now one folder deeper
                 Rig.load(src).save(dest / n)
                 src.unlink()
                 continue
@@ -234,7 +236,7 @@ def settings_from_job(job: Job) -> FitSettings:
         free = check_free(o.free)
     except ValueError as e:
         raise ShadingRigError(f"{job.path}: fit.free: {e}") from None
-    return FitSettings(max_edits=o.max_edits, free=free, backend=o.backend, seed=o.seed, **kw)
+    return FitSettings(max_edits=o.max_edits, free=free, backend=o.backend, **kw)
 
 
 def loo_from_job(job: Job, loo: bool | None = None) -> bool:
@@ -291,145 +293,221 @@ def run_job(
     ``notes``, ``unpainted``, ``earlier`` (where an earlier fit was kept, or ``None``), times, paths.
     """
     t_start = time.perf_counter()
+    notices = Notices(progress)
+    p = prepare_job(job_path, out_dir, notices, overrides=overrides, init=init, lock=lock, min_iou=min_iou, loo=loo, name=name)
+    if p.unpainted:
+        notices.warn(unpainted_warning(p.job))
+        if not allow_unpainted:
+            return unpainted_summary(p.rig_name, notices, time.perf_counter() - t_start)
+
+    # fit_rig is looked up here, in this module, when the job runs: tests put a stand-in solve in its place
+    outcome = fit_rig(p.mesh, p.keys, p.job.toon, up=p.job.up, settings=p.settings, init=p.init, name=p.rig_name,
+                      progress=progress)
+    fit_seconds = time.perf_counter() - t_start
+    return write_fit(p, judge_fit(p, outcome, notices, progress), notices, fit_seconds, t_start)
+
+
+@dataclass(frozen=True)
+class JudgedFit:
+    """A fitted rig, named and scored: what ``write_fit`` writes."""
+
+    rig: Rig
+    cards: list
+    key_rows: list[dict[str, Any]]
+    reports: list[KeyReport]
+    pairs: list
+    loo_rows: list[dict[str, Any]] | None
+    loo_seconds: float
+
+
+def judge_fit(p: PreparedJob, outcome: FitOutcome, notices: Notices, progress: Progress | None) -> JudgedFit:
+    """The fitted rig in ``init``'s edit order with its edits named, scored at every keyframe, between keys and,
+    for jobs of ``MIN_KEYS`` keys or more, without each key in turn."""
+    rig = outcome.rig if p.init is None else outcome.rig.replace(edits=in_init_order(outcome.rig.edits, p.init))
+    traced = dict(outcome.gbuffers)  # full size, by painting name (traced at its key's light where shadows are cast)
+    rig, cards = name_fitted_edits(rig, p.job, p.mesh, p.keys, p.per_frame, traced, p.settings.backend, p.init, notices.warn)
+    key_rows, reports = score_keys(rig, p, traced, outcome.records)
+    pairs = between_keys(rig, p.mesh, p.keys, gbuffers=traced, backend=p.settings.backend)
+    t_loo = time.perf_counter()
+    loo_rows = None
+    if p.run_loo:
+        loo_rows = leave_one_key_out(p.mesh, p.keys, p.job.toon, up=p.job.up, settings=p.settings, init=p.init,
+                                     progress=progress, fit=fit_rig, gbuffers=traced)
+        for r in loo_rows:
+            r["fit_iou"] = min(k["iou"] for k in key_rows if k["key"] == r["key"])  # the fit's own, beside it
+    loo_seconds = time.perf_counter() - t_loo if p.run_loo else 0.0
+    return JudgedFit(rig, cards, key_rows, reports, pairs, loo_rows, loo_seconds)
+
+
+def write_fit(p: PreparedJob, f: JudgedFit, notices: Notices, fit_seconds: float, t_start: float) -> dict[str, Any]:
+    """``rig.json`` (with its ``fit`` block), ``report.html`` and ``summary.json`` into the job's folder, an earlier
+    fit there moved to ``history/`` first; returns the summary."""
+    rig = f.rig.replace(fit=fit_record(p, f.rig, f.key_rows), units=p.job.units if p.job.units is not None else f.rig.units)
+    p.out.mkdir(parents=True, exist_ok=True)
+    earlier = keep_earlier_fit(p.out)
+    rig_path = rig.save(p.out / "rig.json")
+    table = summary_table(p, rig, fit_seconds, f.loo_seconds if f.loo_rows is not None else None)
+    report_path = write_report(p.out, f.reports, table, pairs=f.pairs, loo=f.loo_rows, cards=f.cards,
+                               between_note=between_note(f.pairs, p.keys, rig), viewer=report_viewer(rig, p.mesh, p.job))
+    summary = {
+        "name": p.rig_name, "ok": all(r["ok"] for r in f.key_rows), "unpainted": p.unpainted, "keys": f.key_rows,
+        "edits": len(rig.edits), "edit_cards": [card_record(c) for c in f.cards], "stability": stability_rows(f.pairs),
+        "loo": f.loo_rows, "warnings": notices.warnings, "notes": notices.notes,
+        "earlier": None if earlier is None else str(earlier), "seconds": round(time.perf_counter() - t_start, 3),
+        "fit_seconds": round(fit_seconds, 3), "loo_seconds": round(f.loo_seconds, 3),
+        "rig": str(rig_path), "report": str(report_path),
+    }
+    write_text_atomic(p.out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+@dataclass(frozen=True)
+class PreparedJob:
+    """A job with every input checked, ready to fit (``prepare_job``)."""
+
+    job: Job
+    out: Path
+    rig_name: str
+    mesh: Mesh
+    keys: list[KeySpec]
+    per_frame: dict[str, tuple[np.ndarray, np.ndarray]]
+    """Per keyframe, ``(labels, care)`` (``prepare_keys``)."""
+    init: Rig | None
+    settings: FitSettings
+    threshold: float
+    """The IoU every key must reach (``min_iou_of``)."""
+    run_loo: bool
+    unpainted: bool
+    """Every target equals its paintover template."""
+
+
+def prepare_job(job_path: str | os.PathLike[str] | Job, out_dir: str | os.PathLike[str], notices: Notices, *,
+                overrides: Mapping[str, Any] | None = None, init: str | os.PathLike[str] | Rig | None = None,
+                lock: Sequence[str] = (), min_iou: float | None = None, loo: bool | None = None,
+                name: str | None = None) -> PreparedJob:
+    """Everything ``run_job`` checks before the first solve (arguments as its): a user's input that cannot be
+    fitted is a ``ShadingRigError`` here, and nothing is solved or written."""
     job = job_path if isinstance(job_path, Job) else load_job(job_path, overrides)
     out = check_output_folder(out_dir)
-    rig_name = job.name if name is None else name
-    check_rig_name(rig_name)
+    rig_name = check_rig_name(job.name if name is None else name)
     if (out / HISTORY).exists() and not (out / HISTORY).is_dir():
         raise ShadingRigError(f"{out / HISTORY} is a file: earlier fits are kept in that folder; move the file away")
     mesh = load_mesh(job.mesh_path)
-    warnings: list[str] = []
-    notes: list[str] = []
+    keys, per_frame = prepare_keys(job, mesh, notices.warn, notices.notes.append)
+    init_rig = init_with_locks(init, job, lock)
+    settings = settings_from_job(job)
+    threshold = min_iou_of(job, min_iou)
+    return PreparedJob(job=job, out=out, rig_name=rig_name, mesh=mesh, keys=keys, per_frame=per_frame, init=init_rig,
+                       settings=settings, threshold=threshold, run_loo=loo_from_job(job, loo) and len(keys) >= MIN_KEYS,
+                       unpainted=not any(painted_pixels(job, mesh, per_frame).values()))
 
-    def warn(msg: str) -> None:
-        warnings.append(msg)
-        if progress:
-            progress({"event": "warning", "message": msg})
 
-    keys, per_frame = prepare_keys(job, mesh, warn, notes.append)
+@dataclass
+class Notices:
+    """A job's warnings (each also a ``"warning"`` progress event) and notes, in the order they came."""
+
+    progress: Progress | None = None
+    warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def warn(self, msg: str) -> None:
+        self.warnings.append(msg)
+        if self.progress:
+            self.progress({"event": "warning", "message": msg})
+
+
+def init_with_locks(init: str | os.PathLike[str] | Rig | None, job: Job, lock: Sequence[str]) -> Rig | None:
+    """The ``init`` rig (loaded where it is a path) with the job's ``fit.lock`` and ``lock``'s edits locked."""
     init_rig = Rig.load(init) if isinstance(init, (str, os.PathLike)) else init
     init_rig = lock_by_name(init_rig, job.fit_options.lock, f"{job.path}: fit.lock")
-    init_rig = lock_by_name(init_rig, tuple(lock))
-    settings = settings_from_job(job)
+    return lock_by_name(init_rig, tuple(lock))
+
+
+def min_iou_of(job: Job, min_iou: float | None) -> float:
+    """The IoU every key must reach: ``min_iou`` when given (``--min-iou``), else the job's ``fit.min_iou``."""
     threshold = job.fit_options.min_iou if min_iou is None else float(min_iou)
     if not 0.0 <= threshold <= 1.0:
         raise ShadingRigError(f"--min-iou must be in [0, 1], got {threshold}")
-    run_loo = loo_from_job(job, loo) and len(keys) >= MIN_KEYS
-    unpainted = not any(painted_pixels(job, mesh, per_frame).values())
-    if unpainted:
-        warn(unpainted_warning(job))
-        if not allow_unpainted:
-            return {"name": rig_name, "ok": False, "unpainted": True, "keys": [], "edits": 0, "stability": [],
-                    "loo": None, "warnings": warnings, "notes": notes, "earlier": None,
-                    "seconds": round(time.perf_counter() - t_start, 3), "fit_seconds": 0.0, "loo_seconds": 0.0,
-                    "rig": None, "report": None}
+    return threshold
 
-    outcome = fit_rig(mesh, keys, job.toon, up=job.up, settings=settings, init=init_rig, name=rig_name, progress=progress)
-    fit_seconds = time.perf_counter() - t_start
-    rig = outcome.rig
-    if init_rig is not None:
-        rig = rig.replace(edits=in_init_order(rig.edits, init_rig))
-    traced = dict(outcome.gbuffers)  # full size, by painting name (traced at its key's light where shadows are cast)
-    rig, cards = name_fitted_edits(rig, job, mesh, keys, per_frame, traced, settings.backend, init_rig, warn)
 
-    # score the hard model as saved, at every keyframe
-    plain_rig = rig.replace(edits=())
-    key_rows, reports = [], []
-    rec_by_key = {r.name: r for r in outcome.records}
-    for key in keys:
-        rec = rec_by_key[key.name]
+def unpainted_summary(rig_name: str, notices: Notices, seconds: float) -> dict[str, Any]:
+    """The summary of a job not fitted because nothing is painted (``allow_unpainted=False``): nothing written."""
+    return {"name": rig_name, "ok": False, "unpainted": True, "keys": [], "edits": 0, "stability": [],
+            "loo": None, "warnings": notices.warnings, "notes": notices.notes, "earlier": None,
+            "seconds": round(seconds, 3), "fit_seconds": 0.0, "loo_seconds": 0.0, "rig": None, "report": None}
+
+
+def score_keys(rig: Rig, p: PreparedJob, traced: dict, records: Sequence[KeyRecord]
+               ) -> tuple[list[dict[str, Any]], list[KeyReport]]:
+    """The hard model as saved, scored at every keyframe: one summary row and one report section each.
+
+    The rig is rendered as a DCC shows it (key blend included, outlines off, so that an outline is no
+    wrong pixel); ``traced`` gives (and keeps) each painting's full-size G-buffer.
+    """
+    shown = rig.replace(toon=rig.toon.replace(outline_threshold=None))
+    plain_rig = shown.replace(edits=())
+    rows, reports = [], []
+    record = {r.name: r for r in records}
+    for key in p.keys:
+        rec = record[key.name]
         for painting in key.paintings:
-            kf = job.keyframe(painting.name)
-            gb = traced.get(painting.name) or gbuffer(mesh, kf.camera, settings.backend, light=kf.light if job.toon.cast_shadows else None)
+            kf = p.job.keyframe(painting.name)
+            gb = traced.get(painting.name) or gbuffer(p.mesh, kf.camera, p.settings.backend,
+                                                      light=kf.light if p.job.toon.cast_shadows else None)
             traced[painting.name] = gb
-            fitted = render_tones(rig.replace(toon=rig.toon.replace(outline_threshold=None)), gb, kf.light, kf.camera)
-            plain = render_tones(plain_rig.replace(toon=rig.toon.replace(outline_threshold=None)), gb, kf.light, kf.camera)
-            labels, care = per_frame[painting.name]
+            fitted = render_tones(shown, gb, kf.light, kf.camera)
+            plain = render_tones(plain_rig, gb, kf.light, kf.camera)
+            labels, care = p.per_frame[painting.name]
             m = key_metrics(fitted, labels, care, gb.mask)
             locators = [(e.name, *locator_xy(e, rig, kf.light, kf.camera)) for e in rig.edits]
             status = "converged" if rec.converged else "max steps"
-            row = {
-                "name": kf.name,
-                "key": key.name,
-                "light": [float(x) for x in kf.light],
-                "iou": round(m["iou"], 5),
-                "accuracy": round(m["accuracy"], 5),
-                "boundary_px": round(m["boundary_px"], 4),
-                "iterations": rec.iterations,
-                "seconds": round(rec.seconds, 3),
-                "status": status,
-                "ok": m["iou"] >= threshold,
-            }
-            key_rows.append(row)
+            rows.append({
+                "name": kf.name, "key": key.name, "light": [float(x) for x in kf.light], "iou": round(m["iou"], 5),
+                "accuracy": round(m["accuracy"], 5), "boundary_px": round(m["boundary_px"], 4),
+                "iterations": rec.iterations, "seconds": round(rec.seconds, 3), "status": status,
+                "ok": m["iou"] >= p.threshold,
+            })
             reports.append(KeyReport(name=kf.name, light=kf.light, target=labels, fitted=fitted, plain=plain, mesh_mask=gb.mask,
                                      care=care, locators=locators, metrics=m, iterations=rec.iterations, time=rec.seconds,
                                      status=status))
-    # between neighbouring keys, from key A's first painting's camera
-    pairs = between_keys(rig, mesh, keys, gbuffers=traced, backend=settings.backend)
-    stability = stability_rows(pairs)
+    return rows, reports
+
+
+def between_note(pairs: Sequence[Any], keys: Sequence[KeySpec], rig: Rig) -> str | None:
+    """The report's line where it has no pair of keys to show between (``None`` when it has)."""
     if pairs:
-        between_note = None
-    elif len(keys) < 2:
-        between_note = "One key: there is nothing between keys to show."
-    elif rig.drive != "light":
-        between_note = "The rig is driven by frame, not by light: it does not change between key lights."
-    else:
-        between_note = "The key lights have no neighbouring pairs that the key blend joins."
+        return None
+    if len(keys) < 2:
+        return "One key: there is nothing between keys to show."
+    if rig.drive != "light":
+        return "The rig is driven by frame, not by light: it does not change between key lights."
+    return "The key lights have no neighbouring pairs that the key blend joins."
 
-    loo_rows = None
-    loo_seconds = 0.0
-    if run_loo:
-        t_loo = time.perf_counter()
-        loo_rows = leave_one_key_out(mesh, keys, job.toon, up=job.up, settings=settings, init=init_rig,
-                                     progress=progress, fit=fit_rig, gbuffers=traced)
-        loo_seconds = time.perf_counter() - t_loo
-        for r in loo_rows:
-            r["fit_iou"] = min(k["iou"] for k in key_rows if k["key"] == r["key"])  # the fit's own, beside it
 
-    # the rig's record of its fit holds no timings: the same job gives the same rig.json, byte for byte
-    # (times are in summary.json, the report and the log)
-    fit_block = {
+def fit_record(p: PreparedJob, rig: Rig, key_rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The rig's ``fit`` block: version, job, per-key metrics, settings.
+
+    It holds no timings, so that the same job gives the same ``rig.json`` byte for byte (times are in
+    ``summary.json``, the report and the log).
+    """
+    settings = p.settings
+    return {
         "shadingrig": __version__,
-        "job": str(job.path),
+        "job": str(p.job.path),
         "keys": [{k: v for k, v in row.items() if k != "seconds"} for row in key_rows],
         "edits": len(rig.edits),
-        "min_iou": threshold,
+        "min_iou": p.threshold,
         "settings": {"max_edits": settings.max_edits, "free": list(settings.free), "backend": settings.backend,
                      "gain_range": list(settings.gain_range), "size_range": list(settings.size_range),
                      "locator_distance": list(settings.shell_range)},
     }
-    rig = rig.replace(fit=fit_block, units=job.units if job.units is not None else rig.units)
-    out.mkdir(parents=True, exist_ok=True)
-    earlier = keep_earlier_fit(out)
-    rig_path = rig.save(out / "rig.json")
-    summary_table = {
-        "name": rig_name,
-        "edits": len(rig.edits),
-        "fit time (s)": round(fit_seconds, 2),
-        "min IoU": threshold,
-        "shadingrig": __version__,
-    }
-    if loo_rows is not None:
-        summary_table["leave-one-key-out time (s)"] = round(loo_seconds, 2)
-    report_path = write_report(out, reports, summary_table, pairs=pairs, loo=loo_rows, between_note=between_note, cards=cards,
-                               viewer=report_viewer(rig, mesh, job))
-    summary = {
-        "name": rig_name,
-        "ok": all(r["ok"] for r in key_rows),
-        "unpainted": unpainted,
-        "keys": key_rows,
-        "edits": len(rig.edits),
-        "edit_cards": [card_record(c) for c in cards],
-        "stability": stability,
-        "loo": loo_rows,
-        "warnings": warnings,
-        "notes": notes,
-        "earlier": None if earlier is None else str(earlier),
-        "seconds": round(time.perf_counter() - t_start, 3),
-        "fit_seconds": round(fit_seconds, 3),
-        "loo_seconds": round(loo_seconds, 3),
-        "rig": str(rig_path),
-        "report": str(report_path),
-    }
-    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    return summary
+
+
+def summary_table(p: PreparedJob, rig: Rig, fit_seconds: float, loo_seconds: float | None) -> dict[str, Any]:
+    """The report's summary table (leave-one-key-out's time where it ran)."""
+    table: dict[str, Any] = {"name": p.rig_name, "edits": len(rig.edits), "fit time (s)": round(fit_seconds, 2),
+                             "min IoU": p.threshold, "shadingrig": __version__}
+    if loo_seconds is not None:
+        table["leave-one-key-out time (s)"] = round(loo_seconds, 2)
+    return table

@@ -3,9 +3,8 @@
 An edit's shape depends on where its locator is as well as on its size: a
 locator far off the surface with a tiny size pushes much the same pixels as
 a near one with a larger size, and an unconstrained fit drifts to the far,
-unreadable end (locators 0.34–0.84 bounding-box diagonals off the surface,
-sizes 0.01–0.03, measured on the first fitter). The fitter therefore places
-every locator at ::
+unreadable end (docs/fitter.md, "Packing and the shell"). The fitter
+therefore places every locator at ::
 
     p_e = p_o + (R(u) + D · h) · u,        h ∈ [SHELL_MIN, SHELL_MAX]
 
@@ -59,11 +58,12 @@ def _sample_surface(vertices: np.ndarray, faces: np.ndarray, count: int, seed: i
     rng = np.random.default_rng(seed)
     if area.sum() <= 0:
         return vertices
-    pick = rng.choice(len(faces), size=count, p=area / area.sum())
+    pick = rng.choice(len(faces), size=count, p=area / area.sum())  # by area: a uniform density over the surface
     r1, r2 = rng.random(count), rng.random(count)
-    s = np.sqrt(r1)
+    s = np.sqrt(r1)  # the square root makes the barycentric samples uniform over each triangle
     a, b, c = 1 - s, s * (1 - r2), s * r2
     t = tri[pick]
+    # the vertices too: the farthest points are often vertices (a horn's tip), which area sampling can miss
     return np.concatenate([vertices, a[:, None] * t[:, 0] + b[:, None] * t[:, 1] + c[:, None] * t[:, 2]])
 
 
@@ -82,7 +82,7 @@ def outer_radius_table(vertices: Float[np.ndarray, "V 3"], faces, pivot: Float[n
     lat, lon = _angles(u)
     i = np.clip(((lat + math.pi / 2) / math.pi * N_LAT).astype(int), 0, N_LAT - 1)
     j = np.clip(((lon + math.pi) / (2 * math.pi) * N_LON).astype(int), 0, N_LON - 1)
-    table = np.full((N_LAT, N_LON), -1.0)
+    table = np.full((N_LAT, N_LON), -1.0)  # −1: no surface seen in the cell yet (a distance is never negative)
     np.maximum.at(table, (i, j), r[ok])
     while np.any(table < 0):
         grown = ndimage.grey_dilation(table, size=(3, 3), mode="wrap")
@@ -103,6 +103,7 @@ def make_shell(mesh, pivot: Float[np.ndarray, " 3"]) -> Shell:
 def outer_radius(shell: Shell, u: Float[Array, "*batch 3"]) -> Float[Array, "*batch"]:
     """``R(u)``: bilinear in the table at cell centres, longitude wrapping (JAX, differentiable)."""
     lat, lon = _angles(u)
+    # − 0.5: the table's values sit at the cells' centres
     fi = (lat + math.pi / 2) / math.pi * N_LAT - 0.5
     fj = (lon + math.pi) / (2 * math.pi) * N_LON - 0.5
     i0 = jnp.floor(fi)
@@ -110,7 +111,7 @@ def outer_radius(shell: Shell, u: Float[Array, "*batch 3"]) -> Float[Array, "*ba
     ti, tj = fi - i0, fj - j0
     i0 = i0.astype(jnp.int32)
     j0 = j0.astype(jnp.int32)
-    ia = jnp.clip(i0, 0, N_LAT - 1)
+    ia = jnp.clip(i0, 0, N_LAT - 1)  # latitude stops at the poles, longitude goes round
     ib = jnp.clip(i0 + 1, 0, N_LAT - 1)
     ja = jnp.mod(j0, N_LON)
     jb = jnp.mod(j0 + 1, N_LON)

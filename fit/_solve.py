@@ -18,7 +18,7 @@ import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import equinox as eqx
 import jax
@@ -26,8 +26,6 @@ import jax.numpy as jnp
 import lineax as lx
 import numpy as np
 import optimistix as optx
-
-from shadingrig.render._model import EditParams
 
 from ._residual import Anneal, Coupling, Fixed, KeyData, block_field, column_norms, field_of, make_pushes_sum, residual
 
@@ -68,24 +66,13 @@ DEFAULT_SCHEDULE: tuple[Stage, ...] = (
 )
 """Coarse to fine, soft to firm (levels index the pyramid; the last level is full size).
 
-The margin stops at 0.015 (field units) and the mask softness at 0.02 rad: from the true rig
-perturbed to 67 wrong pixels (model_case 3, 128²), one stage at (0.015, 0.02) comes back to 0 wrong
-pixels, while (0.005, 0.005) stops at 40 and (0.002, 0.003) at 46. A small margin makes a barely
-wrong pixel cost almost nothing, so the solve trades many of them for a few far-wrong ones; the
-hard model is what is scored, and a stage never replaces a better earlier answer (``_RigSolver.solve``).
-Sweep of benchmarks/quality.py's cases at 128²: model IoU median 0.969 → 0.978, worst 0.897 → 0.938
-against the old last stages (0.015, 0.02), (0.002, 0.003) and 100 steps everywhere; most of a
-stage's time is at full size, so the coarse levels take fewer steps.
-
-The coupling of neighbouring keys is annealed too: ``COUPLE`` on the coarse levels, where the
-edits find their shapes and each stays one edit from key to key, and ``COUPLE_FIRM`` (a tenth) at
-full size, where a strong pull between keys would cost each key its fit: at ``COUPLE`` a locator
-swung 9° between keys (one coupling unit) costs as much as ~5 % of the pixels wrong by the margin.
-Measured on moving_model_case 6, 5, 0, 7 (128², two keys; worst key IoU / worst held-out IoU at
-t = ¼, ½, ¾): ``COUPLE`` throughout 0.853 0.955 0.867 0.926 / 0.838 0.801 0.827 0.856; annealed
-0.911 0.983 0.917 0.951 / 0.846 0.839 0.837 0.844; no coupling at all keeps the keys (0.949 0.985
-0.966 0.962) and loses the in-between (0.795 0.820 0.811 0.744). The Suzanne stroke: kept along the
-sweep 73 % → 85 %, keys 0.923 / 0.934 → 0.952 / 0.942.
+The margin stops at 0.015 (field units) and the mask softness at 0.02 rad: a smaller margin makes a
+barely wrong pixel cost almost nothing, so the solve trades many of them for a few far-wrong ones, and
+the hard model is what is scored; a stage never replaces a better earlier answer (``RigSolver.solve``).
+The coupling of neighbouring keys is annealed too: ``COUPLE`` on the coarse levels, where the edits
+find their shapes and each stays one edit from key to key, ``COUPLE_FIRM`` at full size, where a strong
+pull between keys would cost each key its fit. The measurements behind every number here are in
+docs/fitter.md, "The schedule".
 """
 
 
@@ -94,9 +81,8 @@ def firm_without_pyramid(schedule: tuple[Stage, ...], factors: list[int]) -> tup
 
     The default schedule lets the coupling go from ``COUPLE`` to ``COUPLE_FIRM`` once the edits have
     found their shapes on the coarse levels. An image too small for a pyramid (every factor 1: under
-    96 px a side, ``fit._fit._level_factors``) has no coarse phase, and its ``COUPLE_FIRM`` stages keep
-    ``COUPLE``: the Suzanne stroke at 64² keeps 50 % of its pixels along the sweep with the coupling
-    let go, ≥ 60 % with it held (tests/test_between.py); at 128² letting it go lifts it from 73 % to 85 %.
+    96 px a side, ``fit._pyramid.level_factors``) has no coarse phase, so its ``COUPLE_FIRM`` stages keep
+    ``COUPLE`` (docs/fitter.md, "The schedule": what letting go costs a small image).
     """
     if any(f > 1 for f in factors):
         return schedule
@@ -116,8 +102,9 @@ def enable_compilation_cache(path: str | os.PathLike[str] | None = None) -> Path
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:
-        return None
+        return None  # a read-only home: fits still run, they compile every time
     jax.config.update("jax_compilation_cache_dir", str(folder))
+    # the solves take 10-25 s to compile and are worth keeping; programs under half a second are not
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return folder
@@ -132,13 +119,10 @@ def lm_solver(verbose=None) -> optx.LevenbergMarquardt:
 
     The damped step solves ``[J; √λ I] δ = [r; 0]``; here through the normal equations
     ``(JᵀJ + λI) δ = Jᵀr`` with Cholesky: one (N × P) matrix product and a P × P factorisation,
-    where QR (Optimistix's default) factorises the tall matrix itself: 44 vs 68 ms per step at 12k
-    pixels and P = 80, same path (the ridge and the column scaling below keep JᵀJ well conditioned).
-
-    The trust region grows (λ ÷ 3.5) when a step achieves half the reduction its linear model
-    predicted, not 99 % (Optimistix's default): the hinge's model is rarely that good, and with the
-    default λ stayed large. One 256² stage from the seeds, 100 steps: Σr² 9.39e-5 → 7.29e-5,
-    wrong pixels 42 → 31 (benchmarks/fit.py's problem, stage 3).
+    where QR (Optimistix's default) factorises the tall matrix itself (the ridge and the column
+    scaling below keep JᵀJ well conditioned). The trust region grows (λ ÷ 3.5) when a step achieves
+    half the reduction its linear model predicted, not 99 % (Optimistix's default): the hinge's model
+    is rarely that good. docs/fitter.md, "The solver", has the timings and costs of both choices.
     """
     kw = {} if verbose is None else {"verbose": verbose}
     lm = optx.LevenbergMarquardt(rtol=1e-4, atol=1e-7, linear_solver=lx.Normal(lx.Cholesky()), **kw)
@@ -149,9 +133,9 @@ def lm_solver(verbose=None) -> optx.LevenbergMarquardt:
 class StepBudget(optx.AbstractLeastSquaresSolver):
     """``solver`` stopped after ``options["budget"]`` steps, a traced integer.
 
-    Optimistix's ``max_steps`` is static: every value compiles the whole solve again (≈ 10–25 s on
-    2 cores for the rig's LM). With the budget traced, stages of 25, 50, 60 or 100 steps share one
-    program; the inner solver's iterates are unchanged, and a solve stopped by its budget reports
+    Optimistix's ``max_steps`` is static: every value compiles the whole solve again (docs/fitter.md,
+    "Compiling once"). With the budget traced, stages of 25, 50, 60 or 100 steps share one program;
+    the inner solver's iterates are unchanged, and a solve stopped by its budget reports
     ``nonlinear_max_steps_reached`` as one stopped by ``max_steps`` does.
     """
 
@@ -198,37 +182,51 @@ def solve_scaled(solver, raw0, fixed: Fixed, data: KeyData, anneal: Anneal, coup
 
     norms = column_norms(raw0, fixed, data, anneal.mask_softness, free)
     d = jnp.maximum(norms, _SCALE_FLOOR * jnp.max(norms))
-    d = jnp.where(fixed.active[None, :, None] > 0, d, 1.0)
+    d = jnp.where(fixed.active[None, :, None] > 0, d, 1.0)  # padding edits have norm 0: leave them unscaled
     args = (fixed, data, anneal, coupling, d)
     sol = optx.least_squares(fn, StepBudget(solver), raw0 * d, args=args, options={"budget": max_steps},
                              max_steps=MAX_STEPS, throw=False)
-    r = fn(sol.value, args)
+    r = fn(sol.value, args)  # Σ r² at the answer, for the stage's record
     return sol.value / d, sol, jnp.sum(r * r)
 
 
+class Compiled(NamedTuple):
+    """The jitted programs of one ``(free parameters, tone count)``: a stage's solve, and the hard model's
+    field at every key's own pixels and at one key's block."""
+
+    solve: Callable
+    keys_field: Callable
+    block_field: Callable
+
+
 @lru_cache(maxsize=None)
-def _stage_fn(free: tuple[str, ...], three_tones: bool):
+def compiled(free: tuple[str, ...], three_tones: bool) -> Compiled:
+    """The programs for ``free`` and the tone count, made once per process (JAX then compiles each once per
+    problem shape; the persistent cache keeps that across processes)."""
     pushes_sum = make_pushes_sum(free)
     solver = lm_solver()
 
     @jax.jit
-    def run(raw0, fixed: Fixed, data: KeyData, anneal: Anneal, coupling: Coupling, max_steps):
+    def solve(raw0, fixed: Fixed, data: KeyData, anneal: Anneal, coupling: Coupling, max_steps):
         raw, sol, cost = solve_scaled(solver, raw0, fixed, data, anneal, coupling, free, three_tones, max_steps, pushes_sum)
         return raw, sol.result == optx.RESULTS.successful, sol.stats["num_steps"], cost
 
+    # mask softness 0 in both: the hard model, which is what a painting is scored against and a DCC shows
     @jax.jit
-    def hard_field(raw, fixed: Fixed, data: KeyData):
+    def keys_field(raw, fixed: Fixed, data: KeyData):
         return field_of(raw, fixed, data, pushes_sum, 0.0)
 
     @jax.jit
-    def block_hard(raw, fixed: Fixed, data: KeyData):
+    def one_block_field(raw, fixed: Fixed, data: KeyData):
         return block_field(raw, fixed, data, pushes_sum, 0.0)
 
-    return run, hard_field, block_hard
+    return Compiled(solve, keys_field, one_block_field)
 
 
 @dataclass(frozen=True)
 class StageResult:
+    """One stage's answer: the raw numbers, whether LM converged within its budget, its steps, ``Σ r²``."""
+
     raw: np.ndarray
     converged: bool
     steps: int
@@ -250,7 +248,6 @@ def run_stage(
     three = tau_h is not None
     if not 1 <= stage.max_steps <= MAX_STEPS:
         raise ValueError(f"a stage's max_steps must be in 1..{MAX_STEPS}, not {stage.max_steps}")
-    run, _, _ = _stage_fn(free, three)
     dt = jnp.result_type(float)
     anneal = Anneal(
         margin=jnp.asarray(stage.margin, dt),
@@ -260,8 +257,9 @@ def run_stage(
         tau_h=jnp.asarray(0.0 if tau_h is None else tau_h, dt),
         couple=jnp.asarray(stage.couple * stage.margin ** 2, dt),
     )
+    solve = compiled(free, three).solve
     t0 = time.perf_counter()
-    value, ok, steps, cost = run(jnp.asarray(raw, dt), fixed, data, anneal, coupling, jnp.asarray(stage.max_steps, jnp.int32))
+    value, ok, steps, cost = solve(jnp.asarray(raw, dt), fixed, data, anneal, coupling, jnp.asarray(stage.max_steps, jnp.int32))
     value = np.asarray(value)
     secs = time.perf_counter() - t0
     if not np.all(np.isfinite(value)):
@@ -272,11 +270,9 @@ def run_stage(
 
 def hard_field(raw: np.ndarray, fixed: Fixed, data: KeyData, free: tuple[str, ...], three: bool) -> np.ndarray:
     """The hard model's field at every key's pixels ``(K, N)`` (mask softness 0)."""
-    _, hf, _ = _stage_fn(free, three)
-    return np.asarray(hf(jnp.asarray(raw, jnp.result_type(float)), fixed, data))
+    return np.asarray(compiled(free, three).keys_field(jnp.asarray(raw, jnp.result_type(float)), fixed, data))
 
 
 def block_hard_field(raw: np.ndarray, fixed: Fixed, data: KeyData, free: tuple[str, ...], three: bool) -> np.ndarray:
     """The hard model's field of one key's block at each of its row groups' pixels ``(G, N)``."""
-    _, _, bf = _stage_fn(free, three)
-    return np.asarray(bf(jnp.asarray(raw, jnp.result_type(float)), fixed, data))
+    return np.asarray(compiled(free, three).block_field(jnp.asarray(raw, jnp.result_type(float)), fixed, data))

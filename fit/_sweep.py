@@ -37,7 +37,7 @@ def slerp(a: Float[np.ndarray, " 3"], b: Float[np.ndarray, " 3"], t: float | Flo
     b = np.asarray(b, np.float64) / np.linalg.norm(b)
     t = np.asarray(t, np.float64)
     omega = float(np.arccos(np.clip(a @ b, -1.0, 1.0)))
-    if omega < 1e-9:
+    if omega < 1e-9:  # one light twice: sin Ω would divide by zero, and every t is that light
         return np.broadcast_to(a, t.shape + (3,)).copy()
     s = np.sin(omega)
     out = (np.sin((1.0 - t) * omega)[..., None] * a + np.sin(t * omega)[..., None] * b) / s
@@ -49,7 +49,7 @@ def neighbour_pairs(key_lights: Float[np.ndarray, "K 3"]) -> list[tuple[int, int
     lk = np.asarray(key_lights, np.float64).reshape(-1, 3)
     if len(lk) < 2:
         return []
-    plan = blend_plan(lk)
+    plan = blend_plan(lk)  # the blend's own triangulation: neighbours are exactly the keys it mixes together
     pairs = {tuple(sorted(s)) for s in plan["segments"]}
     for t in plan["triangles"]:
         pairs |= {tuple(sorted((t[0], t[1]))), tuple(sorted((t[1], t[2]))), tuple(sorted((t[0], t[2])))}

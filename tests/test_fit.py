@@ -10,7 +10,6 @@ JAX's persistent cache (``~/.cache/shadingrig/jax``) keeps the compilations acro
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +18,8 @@ from PIL import Image
 
 import shadingrig.fit._run as run_module
 from shadingrig.examples import example_path
-from shadingrig.fit import run_job
-from shadingrig.fit._fit import fit_rig
-from shadingrig.fit._shell import SHELL_MAX, SHELL_MIN, make_shell, outer_radius_np
+from shadingrig.fit import fit_rig, run_job
+from shadingrig.fit.internal import SHELL_MAX, SHELL_MIN, make_shell, outer_radius_np
 from shadingrig.fit._synthetic import drawn_case, model_case, score
 from shadingrig.fit._targets import write_labels_png
 from shadingrig.render import Camera, gbuffer, load_mesh, render_tones

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from shadingrig.fit._job import (
-    DEFAULT_FREE,
+    LEGACY_SEED,
     FitOptions,
     JobError,
     Keyframe,
@@ -24,6 +24,7 @@ from shadingrig.fit._job import (
     write_job,
 )
 from shadingrig.fit._targets import write_labels_png
+from shadingrig.fit.internal import DEFAULT_FREE
 from shadingrig.render import Camera
 from shadingrig.rigs import KEY_PARAMS, ShadingRigError, Toon
 
@@ -64,6 +65,14 @@ def _problems(excinfo) -> list[str]:
     return excinfo.value.problems
 
 
+def _only_problem(job_dir: Path, data: dict) -> str:
+    """The one problem ``load_job`` finds in ``data`` (written to ``job_dir``)."""
+    with pytest.raises(JobError) as e:
+        load_job(_write(job_dir, data))
+    (msg,) = _problems(e)
+    return msg
+
+
 # ----------------------------------------------------------------------------- loading
 
 
@@ -77,7 +86,7 @@ def test_load_minimal_job_resolves_paths_and_defaults(job_dir: Path):
     assert job.camera == Camera.from_dict(CAMERA)
     assert job.fit_options == FitOptions()
     assert job.fit_options.free == DEFAULT_FREE and job.fit_options.max_edits == 8
-    assert job.fit_options.min_iou == 0.9 and job.fit_options.backend == "mitsuba" and job.fit_options.seed == 0
+    assert job.fit_options.min_iou == 0.9 and job.fit_options.backend == "mitsuba"
 
     left, top = job.keyframes
     assert isinstance(left, Keyframe)
@@ -101,7 +110,7 @@ def test_full_job_fields(job_dir: Path):
         up="Z",
         toon={"shadow_threshold": 0.1, "highlight_threshold": 0.8, "base_color": [1, 0.5, 0.2]},
         targets={"tones": 3, "palette": {"shadow": [0, 0, 0.3], "lit": [0.8, 0.8, 0.8], "highlight": [1, 1, 1]}},
-        fit={"max_edits": 3, "free": ["position", "gain"], "min_iou": 0.95, "backend": "embree", "seed": 7,
+        fit={"max_edits": 3, "free": ["position", "gain"], "min_iou": 0.95, "backend": "embree",
              "reseed_rounds": 1, "min_region_fraction": 0.01},
     )
     data["keyframes"][0]["frame"] = 12
@@ -110,7 +119,7 @@ def test_full_job_fields(job_dir: Path):
     assert job.toon.shadow_threshold == 0.1 and job.toon.highlight_threshold == 0.8 and job.toon.base_color == (1.0, 0.5, 0.2)
     assert job.palette == {"shadow": (0.0, 0.0, 0.3), "lit": (0.8, 0.8, 0.8), "highlight": (1.0, 1.0, 1.0)}
     fo = job.fit_options
-    assert (fo.max_edits, fo.free, fo.min_iou, fo.backend, fo.seed) == (3, ("position", "gain"), 0.95, "embree", 7)
+    assert (fo.max_edits, fo.free, fo.min_iou, fo.backend) == (3, ("position", "gain"), 0.95, "embree")
     assert (fo.reseed_rounds, fo.min_region_fraction, fo.prune_fraction) == (1, 0.01, None)
     assert job.keyframes[0].frame == 12.0
     # Z up: azimuth/elevation converted (x, y, z) -> (x, -z, y).
@@ -120,9 +129,9 @@ def test_full_job_fields(job_dir: Path):
 
 
 def test_overrides_are_deep_merged(job_dir: Path):
-    path = _write(job_dir, _job_data(fit={"max_edits": 4, "seed": 1}))
-    job = load_job(path, {"fit": {"seed": 9}, "camera": {"fov": 20}, "name": "batch_3"})
-    assert job.fit_options.max_edits == 4 and job.fit_options.seed == 9
+    path = _write(job_dir, _job_data(fit={"max_edits": 4, "min_iou": 0.5}))
+    job = load_job(path, {"fit": {"min_iou": 0.7}, "camera": {"fov": 20}, "name": "batch_3"})
+    assert job.fit_options.max_edits == 4 and job.fit_options.min_iou == 0.7
     assert job.camera.fov == 20 and job.camera.width == 32
     assert job.keyframes[1].camera.fov == 20  # the override reaches keyframes through the merge
     assert job.name == "batch_3"
@@ -167,48 +176,33 @@ def test_missing_mesh_file(job_dir: Path):
 def test_missing_target_file(job_dir: Path):
     data = _job_data()
     data["keyframes"][1]["target"] = "paint/missing.png"
-    with pytest.raises(JobError) as e:
-        load_job(_write(job_dir, data))
-    (msg,) = _problems(e)
+    msg = _only_problem(job_dir, data)
     assert msg.startswith("keyframes[1].target:") and "missing.png does not exist" in msg and "shadingrig paintover" in msg
 
 
 def test_duplicate_keyframe_names(job_dir: Path):
     data = _job_data()
     data["keyframes"][1]["name"] = "key_left"
-    with pytest.raises(JobError) as e:
-        load_job(_write(job_dir, data))
-    (msg,) = _problems(e)
+    msg = _only_problem(job_dir, data)
     assert "keyframes[1].name 'key_left' is already the name of keyframes[0]" in msg
 
 
 def test_zero_light(job_dir: Path):
     data = _job_data()
     data["keyframes"][0]["light"] = [0, 0, 0]
-    with pytest.raises(JobError) as e:
-        load_job(_write(job_dir, data))
-    (msg,) = _problems(e)
-    assert msg.startswith("keyframes[0].light has zero length")
+    assert _only_problem(job_dir, data).startswith("keyframes[0].light has zero length")
 
 
 @pytest.mark.parametrize("tones", [1, 4, "2"])
 def test_tones_not_2_or_3(job_dir: Path, tones):
-    with pytest.raises(JobError) as e:
-        load_job(_write(job_dir, _job_data(targets={"tones": tones})))
-    (msg,) = _problems(e)
+    msg = _only_problem(job_dir, _job_data(targets={"tones": tones}))
     assert msg.startswith("targets.tones must be 2") and "or 3" in msg
 
 
 def test_palette_missing_colour(job_dir: Path):
-    with pytest.raises(JobError) as e:
-        load_job(_write(job_dir, _job_data(targets={"tones": 2, "palette": {"shadow": [0, 0, 0]}})))
-    (msg,) = _problems(e)
-    assert "targets.palette has no 'lit' colour" in msg
-    with pytest.raises(JobError) as e:
-        load_job(_write(job_dir, _job_data(
-            toon={"highlight_threshold": 0.7},
-            targets={"tones": 3, "palette": {"shadow": [0, 0, 0], "lit": [0.5, 0.5, 0.5]}})))
-    (msg,) = _problems(e)
+    assert "targets.palette has no 'lit' colour" in _only_problem(job_dir, _job_data(targets={"tones": 2, "palette": {"shadow": [0, 0, 0]}}))
+    msg = _only_problem(job_dir, _job_data(toon={"highlight_threshold": 0.7},
+                                           targets={"tones": 3, "palette": {"shadow": [0, 0, 0], "lit": [0.5, 0.5, 0.5]}}))
     assert "'highlight'" in msg and "with 3 tones" in msg
 
 
@@ -286,18 +280,13 @@ def test_shared_light_needs_one_frame(job_dir: Path):
     data["keyframes"][1]["light"] = [0.5, 0.5, 0.7]
     data["keyframes"][0]["frame"] = 1
     data["keyframes"][1]["frame"] = 2
-    with pytest.raises(JobError) as e:
-        load_job(_write(job_dir, data))
-    (msg,) = _problems(e)
-    assert "keyframes[1] has the light of keyframes[0]" in msg
+    assert "keyframes[1] has the light of keyframes[0]" in _only_problem(job_dir, data)
 
 
 def test_keyframe_camera_override_checked_after_merge(job_dir: Path):
     data = _job_data()
     data["keyframes"][1]["camera"] = {"position": [0, 1, 0]}  # on the target
-    with pytest.raises(JobError) as e:
-        load_job(_write(job_dir, data))
-    (msg,) = _problems(e)
+    msg = _only_problem(job_dir, data)
     assert msg.startswith("keyframes[1].camera") and "same point" in msg
 
 
@@ -322,13 +311,22 @@ def test_fit_options_checks_values():
     assert FitOptions.from_dict(o.to_dict()) == o
 
 
+def test_a_legacy_seed_is_read_and_dropped(job_dir: Path):
+    """Job files written before carry ``"seed": 0``: they still load, and a job written back has no seed (nothing
+    in the fit is random, so no seed ever changed a fit)."""
+    job = load_job(_write(job_dir, _job_data(fit={"seed": 7, "max_edits": 3})))
+    assert job.fit_options == FitOptions(max_edits=3)
+    assert "seed" not in job_to_dict(job, job_dir)["fit"]
+
+
 def test_schema_matches_the_code():
     s = job_schema()
     free_enum = s["properties"]["fit"]["properties"]["free"]["items"]["enum"]
     assert tuple(free_enum) == KEY_PARAMS
     assert set(s["properties"]["toon"]["properties"]) == {f.name for f in dataclasses.fields(Toon)}
     assert set(s["$defs"]["camera"]["properties"]) == {f.name for f in dataclasses.fields(Camera)}
-    assert set(s["properties"]["fit"]["properties"]) == {f.name for f in dataclasses.fields(FitOptions)}
+    # the schema may still list the legacy seed, which FitOptions reads and drops
+    assert set(s["properties"]["fit"]["properties"]) - {LEGACY_SEED} == {f.name for f in dataclasses.fields(FitOptions)}
 
 
 # ----------------------------------------------------------------------------- writing
@@ -344,7 +342,7 @@ def _same_job(a, b) -> None:
 
 
 def test_write_job_round_trips_with_relative_paths(job_dir: Path):
-    data = _job_data(toon={"highlight_threshold": 0.6}, targets={"tones": 3, "palette": None}, fit={"seed": 3, "prune_fraction": 0.002})
+    data = _job_data(toon={"highlight_threshold": 0.6}, targets={"tones": 3, "palette": None}, fit={"prune_fraction": 0.002})
     data["keyframes"][0]["frame"] = 4
     job = load_job(_write(job_dir, data))
     out = job_dir / "elsewhere" / "deep" / "copy.json"

@@ -6,10 +6,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from shadingrig.fit._params import DEFAULT_FREE, Scale, anchor_frames, pack, unpack_one
-from shadingrig.fit._shell import N_LAT, N_LON, Shell
-from shadingrig.fit._residual import KeyData
+from shadingrig.fit.internal import DEFAULT_FREE, N_LAT, N_LON, EditValues, Scale, Shell, anchor_frames, pack, unpack_one
 from shadingrig.render import EditParams, edit_push
+from shadingrig.rigs import KEY_PARAMS
 
 
 def _jacobian(dtype, p, n, params):
@@ -19,8 +18,8 @@ def _jacobian(dtype, p, n, params):
     shell = Shell(jnp.asarray(table, dtype), jnp.zeros(3, dtype), jnp.asarray(2.5, dtype))
     scale = Scale(jnp.asarray([0.0, 0.0, 0.0], dtype), jnp.asarray(2.5, dtype), shell)
     anchor_np = anchor_frames(np.asarray([[0.2, 0.3, 1.0]]))
-    raw = jnp.asarray(pack({k: np.asarray([v]) if np.ndim(v) == 0 else np.asarray([v]) for k, v in params.items()},
-                           free, scale, anchor_np)[0], dtype)
+    raw = jnp.asarray(pack(EditValues(**{k: np.asarray([params[k]], np.float64) for k in KEY_PARAMS}), free, scale, anchor_np)[0],
+                      dtype)
     anchor = jnp.asarray(anchor_np[0], dtype)
     fixed = EditParams(**{k: jnp.asarray(params[k], dtype) for k in EditParams._fields})
     args = [jnp.asarray(a, dtype) for a in (p, n, [0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0])]

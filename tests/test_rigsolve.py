@@ -11,15 +11,13 @@ import numpy as np
 import pytest
 
 from shadingrig.examples import example_path
-from shadingrig.fit import FitSettings
-from shadingrig.fit._fit import _neighbours, _RigSolver
-from shadingrig.fit._init import FADE_GAIN, Region, group_regions, seed_group
-from shadingrig.fit._params import DEFAULT_FREE, GAIN_MAX, Scale, anchor_frames, pack, position_to_raw, unpack
-from shadingrig.fit._residual import Anneal, make_pushes_sum, residual
-from shadingrig.fit._shell import SHELL_MAX, SHELL_MIN, make_shell, outer_radius_np
 from shadingrig.fit._synthetic import model_case
-from shadingrig.render import load_mesh
-from shadingrig.render._model import as_params
+from shadingrig.fit.internal import (FADE_GAIN, GAIN_MAX, SHELL_MAX, SHELL_MIN, Anneal, EditValues, Region, RigSolver, Scale,
+                                     anchor_frames, build_rig, from_rig, group_regions, make_pushes_sum, make_shell,
+                                     neighbours, outer_radius_np, position_to_raw, residual, seed_group, unpack,
+                                     unwrap_rotations)
+from shadingrig.render import EditParams, load_mesh
+from shadingrig.rigs import KEY_PARAMS
 
 pytestmark = pytest.mark.xdist_group("rigsolve")  # module fixtures: one worker runs this file
 
@@ -27,6 +25,10 @@ pytestmark = pytest.mark.xdist_group("rigsolve")  # module fixtures: one worker 
 @pytest.fixture(scope="module")
 def mesh():
     return load_mesh(example_path("meshes/suzanne.obj"))
+
+
+def _params(arrays) -> EditParams:
+    return EditParams(**{f: jnp.asarray(arrays[f], jnp.result_type(float)) for f in EditParams._fields})
 
 
 def _scale(mesh, dtype=jnp.float32):
@@ -56,9 +58,9 @@ def test_positions_round_trip_inside_the_shell_and_are_clipped_into_it(mesh):
     pos = mesh.centre + (outer_radius_np(shell, u) + h * mesh.diagonal)[:, None] * u
     anchors = anchor_frames(u + 0.2 * rng.normal(size=u.shape))
     raw = position_to_raw(pos, anchors, scale)
-    fixed = as_params({**{k: np.zeros(6) for k in ("gain", "size", "rotation", "bend", "bulge", "anisotropy",
-                                                    "sharpness", "radius", "normal_smoothing", "projection")},
-                       "position": pos, "pivot": np.tile(mesh.centre, (6, 1))})
+    fixed = _params({**{k: np.zeros(6) for k in ("gain", "size", "rotation", "bend", "bulge", "anisotropy",
+                                                  "sharpness", "radius", "normal_smoothing", "projection")},
+                     "position": pos, "pivot": np.tile(mesh.centre, (6, 1))})
     back = np.asarray(unpack(jnp.asarray(raw, jnp.float32), fixed, jnp.asarray(anchors, jnp.float32), ("position",), scale).position)
     assert np.allclose(back[:4], pos[:4], atol=2e-4 * mesh.diagonal)
     rel = back - mesh.centre
@@ -70,10 +72,10 @@ def test_positions_round_trip_inside_the_shell_and_are_clipped_into_it(mesh):
 def test_an_edit_keeps_its_gain_sign_whatever_its_raw_numbers(mesh):
     scale = _scale(mesh)
     gains = np.asarray([-1.5, 0.7, -0.02, 0.0])
-    fixed = as_params({**{k: np.zeros(4) for k in ("size", "rotation", "bend", "bulge", "anisotropy", "sharpness",
-                                                    "radius", "normal_smoothing", "projection")},
-                       "gain": gains, "position": np.tile(mesh.centre + [0, 0, 2.0], (4, 1)),
-                       "pivot": np.tile(mesh.centre, (4, 1))})
+    fixed = _params({**{k: np.zeros(4) for k in ("size", "rotation", "bend", "bulge", "anisotropy", "sharpness",
+                                                  "radius", "normal_smoothing", "projection")},
+                     "gain": gains, "position": np.tile(mesh.centre + [0, 0, 2.0], (4, 1)),
+                     "pivot": np.tile(mesh.centre, (4, 1))})
     anchors = jnp.asarray(anchor_frames(np.tile([0.0, 0.0, 1.0], (4, 1))), jnp.float32)
     for r in (-30.0, -2.0, 0.0, 2.0, 30.0):
         g = np.asarray(unpack(jnp.full((4, 1), r, jnp.float32), fixed, anchors, ("gain",), scale).gain)
@@ -84,9 +86,8 @@ def test_an_edit_keeps_its_gain_sign_whatever_its_raw_numbers(mesh):
 @pytest.fixture(scope="module")
 def two_key_solver():
     case = model_case(1, size=64, edits=2, keys=2)
-    rs = _RigSolver(case.mesh, case.keys, case.toon, "Y", FitSettings(), [[] for _ in case.keys], {}, None)
-    rows, anchors = rs.seeds([[] for _ in case.keys], [], 2)
-    fixed, raw, _ = rs._fixed(rows, anchors)
+    rs = RigSolver(case.mesh, case.keys, case.toon)
+    fixed, raw, _ = rs.start(rs.seeds(rs.no_edits(), 2))
     return rs, fixed, raw
 
 
@@ -94,8 +95,8 @@ def test_a_key_block_s_jacobian_formed_edit_by_edit_is_autodiff_s(two_key_solver
     rs, fixed, raw = two_key_solver
     dt = jnp.float32
     anneal = Anneal(*(jnp.asarray(x, dt) for x in (0.05, 0.1, 1e-6, rs.tau_s, 0.0, 1e-3)))
-    coupling = rs._coupling(raw, 1)
-    fixed1, raw1, data1 = rs._block(fixed, 1), jnp.asarray(raw[1:2], dt), rs._block_data(raw, fixed, 1, 0)
+    coupling = rs.coupling(raw, 1)
+    fixed1, raw1, data1 = rs.block(fixed, 1), jnp.asarray(raw[1:2], dt), rs.block_data(raw, fixed, 1, 0)
     assert data1.w_self.shape[0] >= 2 and float(data1.w_self[1]) == 0.5  # its own pixels, and halfway to key 0
     ps = make_pushes_sum(rs.free)
     fast = jax.jacfwd(lambda r: residual(r, fixed1, data1, anneal, coupling, ps, False, rs.free))(raw1)
@@ -115,8 +116,8 @@ def test_coupling_rows_vanish_at_the_neighbour_s_values_and_weigh_closer_keys_mo
     assert [j for j, _ in rs.neighbours[0]] == [1] and [j for j, _ in rs.neighbours[1]] == [0]
     e, p = raw.shape[1:]
     same = np.stack([raw[0], raw[0]])
-    coupling = rs._coupling(same, 1)
-    fixed1, data1 = rs._block(fixed, 1), rs._block_data(same, fixed, 1, 0)
+    coupling = rs.coupling(same, 1)
+    fixed1, data1 = rs.block(fixed, 1), rs.block_data(same, fixed, 1, 0)
     r = np.asarray(residual(jnp.asarray(same[1:2], dt), fixed1, data1, anneal, coupling, ps, False, rs.free))
     assert np.abs(r[-e * p:]).max() < 1e-6
     moved = same[1:2].copy()
@@ -126,7 +127,7 @@ def test_coupling_rows_vanish_at_the_neighbour_s_values_and_weigh_closer_keys_mo
     omega = math.acos(float(np.clip(rs.lights[0] @ rs.lights[1], -1, 1)))
     assert np.count_nonzero(np.abs(c) > 1e-6) == 1
     assert abs(float(np.abs(c).max()) - math.sqrt(1e-2 / omega)) < 1e-3 * math.sqrt(1e-2 / omega)
-    closer = _neighbours([rs.lights[0], rs.lights[0] * 0.9 + rs.lights[1] * 0.1])
+    closer = neighbours([rs.lights[0], rs.lights[0] * 0.9 + rs.lights[1] * 0.1])
     assert closer[0][0][1] > rs.neighbours[0][0][1]
 
 
@@ -157,20 +158,49 @@ def test_regions_painted_at_several_keys_are_one_shape_and_seed_one_edit():
 
 def test_halfway_between_two_keys_the_rows_play_the_blend_of_both(two_key_solver):
     """The in-between group's field is the rig's as MODEL.md plays it at the halfway light."""
+    from shadingrig.fit.internal import block_hard_field
     from shadingrig.render import render_field
-    from shadingrig.fit._fit import _build_rig
 
     rs, fixed, raw = two_key_solver
     assert rs.mids[0] and rs.mids[1]
-    rows = rs._rows(raw, fixed, len(rs.seeds([[] for _ in rs.keys], [], 2)[1]))
-    names = [f"e{i}" for i in range(len(rows[0]))]
-    rig = _build_rig(rs.mesh, rs.keys, rs.toon, "Y", names, rows, [], None)
+    values = rs.values(raw, fixed, rs.seeds(rs.no_edits(), 2).count)
+    names = [f"e{i}" for i in range(values.count)]
+    rig = build_rig(rs.mesh, rs.keys, rs.toon, "Y", names, values)
     l, lvls, L = rs.mids[0][0]
-    d = rs._block_data(raw, fixed, 0, rs.n_levels - 1)
-    from shadingrig.fit._solve import block_hard_field
-
-    s = block_hard_field(raw[0:1], rs._block(fixed, 0), d, rs.free, False)[1, : len(lvls[-1].p)]
+    d = rs.block_data(raw, fixed, 0, rs.n_levels - 1)
+    s = block_hard_field(raw[0:1], rs.block(fixed, 0), d, rs.free, False)[1, : len(lvls[-1].p)]
     gb = lvls[-1].gbufs[0]
     full = render_field(rig, gb, L)
     _, flat, _ = lvls[-1].index[0]
     assert np.allclose(s, full.reshape(-1)[flat], atol=2e-3)
+
+
+def test_edit_values_are_the_table_s_parameters_and_the_rig_stores_them_as_they_are(two_key_solver):
+    """What the fitter holds is one array per parameter of the table, and the rig it writes plays those
+    numbers back at every key (MODEL.md's linear blend is exact at the keys)."""
+    import dataclasses
+
+    assert tuple(f.name for f in dataclasses.fields(EditValues)) == KEY_PARAMS
+    rs, fixed, raw = two_key_solver
+    edits = rs.seeds(rs.no_edits(), 2)
+    values = rs.values(raw, fixed, edits.count)
+    assert values.gain.shape == (rs.n_keys, edits.count) and values.position.shape == (rs.n_keys, edits.count, 3)
+    rig = build_rig(rs.mesh, rs.keys, rs.toon, "Y", edits.names, values)
+    back = from_rig(rig, rs.lights)
+    for name in KEY_PARAMS:
+        assert np.allclose(getattr(back, name), getattr(values, name), rtol=1e-12, atol=1e-12), name
+    # selecting and joining keep each edit's numbers together, at every key
+    e = values.count
+    two = values.joined(values.replace(gain=-values.gain))
+    assert two.count == 2 * e and np.array_equal(two.select([e]).gain, -values.select([0]).gain)
+    assert np.array_equal(two.select(range(e)).position, values.position)
+
+
+def test_rotations_are_unwrapped_from_key_to_key(two_key_solver):
+    rs, fixed, raw = two_key_solver
+    values = rs.values(raw, fixed, rs.seeds(rs.no_edits(), 2).count)
+    turns = np.zeros_like(values.rotation)
+    turns[1] = 360.0 * (1 + np.arange(values.count)) * (-1.0) ** np.arange(values.count)  # +360°, −720°, …
+    turned = values.replace(rotation=values.rotation + turns)
+    back = unwrap_rotations(turned, rs.lights)
+    assert np.allclose(back.rotation, values.rotation)  # the same orientation, the short way between keys

@@ -8,11 +8,9 @@ import numpy as np
 import optimistix as optx
 import pytest
 
-from shadingrig.fit import FitSettings
-from shadingrig.fit._fit import WORKING_SET_MIN, _bucket, _RigSolver
-from shadingrig.fit._residual import Anneal, make_pushes_sum, residual
-from shadingrig.fit._solve import MAX_STEPS, Stage, StepBudget, _stage_fn, lm_solver, run_stage
 from shadingrig.fit._synthetic import model_case
+from shadingrig.fit.internal import (MAX_STEPS, WORKING_SET_MIN, Anneal, RigSolver, Stage, StepBudget, bucket, compiled,
+                                     lm_solver, make_pushes_sum, residual, run_stage)
 
 pytestmark = pytest.mark.xdist_group("solve")  # module fixtures: one worker runs this file
 
@@ -20,11 +18,10 @@ pytestmark = pytest.mark.xdist_group("solve")  # module fixtures: one worker run
 @pytest.fixture(scope="module")
 def solver_and_start():
     case = model_case(0, size=256, edits=3, keys=1)
-    rs = _RigSolver(case.mesh, case.keys, case.toon, "Y", FitSettings(), [[]], {}, None)
+    rs = RigSolver(case.mesh, case.keys, case.toon)
     assert rs.uses_working_set(0) and rs.n_full[0] > WORKING_SET_MIN  # the working set is in use at this size
-    rows, anchors = rs.seeds([[]], [], 3)
-    fixed, raw, _ = rs._fixed(rows, anchors)
-    return rs, fixed, raw, rs._coupling(raw, 0), rs._block_data(raw, fixed, 0, rs.n_levels - 1)
+    fixed, raw, _ = rs.start(rs.seeds(rs.no_edits(), 3))
+    return rs, fixed, raw, rs.coupling(raw, 0), rs.block_data(raw, fixed, 0, rs.n_levels - 1)
 
 
 def _cost(rs, raw, fixed, data, coupling, margin):
@@ -36,10 +33,10 @@ def _cost(rs, raw, fixed, data, coupling, margin):
 
 def test_working_set_is_the_quarter_nearest_the_threshold_and_keeps_the_cost(solver_and_start):
     rs, fixed, raw, coupling, data = solver_and_start
-    s = rs._field_raw(raw, fixed)[0]
-    ws = rs._working_set(data, s[None], 0)
+    s = rs.key_fields(raw, fixed)[0]
+    ws = rs.working_set(data, s[None], 0)
     n = rs.n_full[0]
-    k = _bucket(n // 4)
+    k = bucket(n // 4)
     assert ws.p.shape[1] == k < n
 
     (pick,) = rs.working_set_pixels(s[None], 0)
@@ -62,14 +59,14 @@ def test_working_set_is_the_quarter_nearest_the_threshold_and_keeps_the_cost(sol
 def test_a_full_size_stage_never_returns_more_wrong_pixels_than_its_start_judged_on_all_pixels(solver_and_start):
     rs, fixed, raw, coupling, data = solver_and_start
     st = Stage(level=2, margin=0.025, mask_softness=0.03, reg=1e-7, max_steps=50)
-    before = rs._score_raw(raw, fixed)
-    res = rs._run(raw, fixed, 0, st, level=2)
+    before = rs.score_raw(raw, fixed)
+    res = rs.run_block(raw, fixed, 0, st, level=2)
     assert np.all(np.isfinite(res.raw)) and res.steps > 0
-    assert rs._score_raw(res.raw, fixed) < before
+    assert rs.score_raw(res.raw, fixed) < before
     # the same stage on every pixel lands within a few pixels of the working-set answer
     full = run_stage(raw, fixed, data, coupling, st, rs.free, rs.tau_s, rs.tau_h)
     n = rs.n_full[0]
-    assert abs(rs._score_raw(full.raw, fixed) - rs._score_raw(res.raw, fixed)) * n <= max(10, 0.2 * before * n)
+    assert abs(rs.score_raw(full.raw, fixed) - rs.score_raw(res.raw, fixed)) * n <= max(10, 0.2 * before * n)
 
 
 def _rosenbrock(y, args):
@@ -101,11 +98,10 @@ def test_a_step_budget_stops_where_static_max_steps_would(steps):
 
 def test_stages_of_different_lengths_share_one_compiled_solve():
     case = model_case(1, size=48, edits=1, keys=1)
-    rs = _RigSolver(case.mesh, case.keys, case.toon, "Y", FitSettings(), [[]], {}, None)
-    rows, anchors = rs.seeds([[]], [], 1)
-    fixed, raw, _ = rs._fixed(rows, anchors)
-    coupling, data = rs._coupling(raw, 0), rs._block_data(raw, fixed, 0, rs.n_levels - 1)
-    run = _stage_fn(rs.free, rs.tau_h is not None)[0]
+    rs = RigSolver(case.mesh, case.keys, case.toon)
+    fixed, raw, _ = rs.start(rs.seeds(rs.no_edits(), 1))
+    coupling, data = rs.coupling(raw, 0), rs.block_data(raw, fixed, 0, rs.n_levels - 1)
+    run = compiled(rs.free, rs.tau_h is not None).solve
     before = run._cache_size()
     for n in (3, 7):
         st = Stage(level=2, margin=0.15, mask_softness=0.3, reg=1e-7, max_steps=n)
@@ -118,18 +114,17 @@ def test_stages_of_different_lengths_share_one_compiled_solve():
 
 
 def test_the_default_schedule_lets_the_coupling_go_at_full_size_only_after_a_coarse_level():
-    from shadingrig.fit._fit import _level_factors
-    from shadingrig.fit._solve import COUPLE, COUPLE_FIRM, DEFAULT_SCHEDULE, firm_without_pyramid
+    from shadingrig.fit.internal import COUPLE, COUPLE_FIRM, DEFAULT_SCHEDULE, firm_without_pyramid, level_factors
 
     couples = [st.couple for st in DEFAULT_SCHEDULE]
     full = max(st.level for st in DEFAULT_SCHEDULE)
     assert couples == [COUPLE if st.level < full else COUPLE_FIRM for st in DEFAULT_SCHEDULE]
     assert COUPLE_FIRM < COUPLE
     # 128²: a pyramid (2, 2, 1): the schedule runs as written
-    assert _level_factors(128, 128) == [2, 2, 1]
-    assert firm_without_pyramid(DEFAULT_SCHEDULE, _level_factors(128, 128)) == DEFAULT_SCHEDULE
+    assert level_factors(128, 128) == [2, 2, 1]
+    assert firm_without_pyramid(DEFAULT_SCHEDULE, level_factors(128, 128)) == DEFAULT_SCHEDULE
     # 64²: no coarse level, so the coupling is held at COUPLE throughout; nothing else changes
-    held = firm_without_pyramid(DEFAULT_SCHEDULE, _level_factors(64, 64))
+    held = firm_without_pyramid(DEFAULT_SCHEDULE, level_factors(64, 64))
     assert [st.couple for st in held] == [COUPLE] * len(DEFAULT_SCHEDULE)
     assert [st.margin for st in held] == [st.margin for st in DEFAULT_SCHEDULE]
     # a schedule of the user's own (no COUPLE_FIRM stage) is left as it is
