@@ -31,7 +31,7 @@ import numpy as np
 from jaxtyping import Float
 
 from shadingrig.rigs import Mesh, Rig, ShadingRigError, Toon
-from shadingrig.rigs._blend import blend_plan
+from shadingrig.rigs.internal import blend_plan
 
 from ._assemble import build_rig, unwrap_rotations
 from ._problem import FitOutcome, FitSettings, KeyRecord, KeySpec, Painting, Progress

@@ -40,12 +40,9 @@ import numpy as np
 from jaxtyping import Float
 
 from shadingrig.render import Camera
-from shadingrig.rigs import (KEY_PARAMS, PARAMETER, ShadingRigError, Toon, json_value, normalize_light, toon_from_dict,
-                             toon_problems, write_text_atomic)
-from shadingrig.rigs._errors import ProblemsError, why_not_a_file
-from shadingrig.rigs._jsonfile import read_json
-from shadingrig.rigs._limits import NAME_MAX
-from shadingrig.rigs._schema import SAME_LIGHT_EPS, json_path
+from shadingrig.rigs import (KEY_PARAMS, PARAMETER, ProblemsError, ShadingRigError, Toon, json_value, normalize_light,
+                             toon_from_dict, toon_problems, write_text_atomic)
+from shadingrig.rigs.internal import NAME_MAX, SAME_LIGHT_EPS, json_path, read_json, why_not_a_file
 
 from ._params import DEFAULT_FREE
 from ._targets import TONE_NAMES

@@ -21,10 +21,9 @@ import numpy as np
 from jaxtyping import Bool, Float, Int
 
 from shadingrig.render import Camera, EditParams, GBuffer, gbuffer
-from shadingrig.render._model import as_params, edit_pushes
+from shadingrig.render.internal import as_params, edit_pushes
 from shadingrig.rigs import Mesh, Rig, rig_params
-from shadingrig.rigs._blend import blend_plan
-from shadingrig.rigs._lights import FORWARD_AXES, UP_AXES
+from shadingrig.rigs.internal import FORWARD_AXES, UP_AXES, blend_plan
 
 from ._problem import KeySpec, Painting
 from ._residual import KeyData

@@ -28,7 +28,7 @@ from collections.abc import Sequence
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-from shadingrig.rigs._blend import blend_plan
+from shadingrig.rigs.internal import blend_plan
 
 
 def slerp(a: Float[np.ndarray, " 3"], b: Float[np.ndarray, " 3"], t: float | Float[np.ndarray, " T"]) -> Float[np.ndarray, "*T 3"]:

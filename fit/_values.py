@@ -25,7 +25,7 @@ import numpy as np
 from jaxtyping import Float
 
 from shadingrig.render import EditParams
-from shadingrig.render._model import as_params
+from shadingrig.render.internal import as_params
 from shadingrig.rigs import KEY_PARAMS, PARAMETER, Edit, Key, Rig, rig_params
 
 

@@ -1,4 +1,4 @@
-"""The fitter's internals, for tests and benchmarks: the rig solver and its pieces, without private paths.
+"""The fitter's internals, for tests, benchmarks and the CLI: the rig solver and its pieces, without private paths.
 
 As ``equinox.internal`` is to Optimistix: what is here may change with the fitter, and a user's code
 wants ``shadingrig.fit`` (``fit_rig``, ``run_job``, …). docs/fitter.md says what each piece holds.
@@ -12,12 +12,15 @@ wants ``shadingrig.fit`` (``fit_rig``, ``run_job``, …). docs/fitter.md says wh
   the schedule's constants; the residual (:func:`residual`, :func:`make_pushes_sum`, :class:`Anneal`,
   :class:`KeyData`, :class:`Fixed`, :class:`Coupling`);
 - packing (:func:`pack`, :func:`unpack`, :class:`Scale`, :func:`anchor_frames`, …) and the shell;
-- the output rig: :func:`build_rig`.
+- the output rig: :func:`build_rig`;
+- for the command line: :func:`job_from_dict`, :func:`dumps_job`, :func:`range_problems` (a ``fit.*_range``
+  option's problems, as a job's), :func:`flagged` (a pair of keys whose rig flickers more than the plain toon).
 """
 
 from ._assemble import build_rig as build_rig, unwrap_rotations as unwrap_rotations
 from ._fit import similar_pairs as similar_pairs
 from ._init import FADE_GAIN as FADE_GAIN, Region as Region, group_regions as group_regions, seed_group as seed_group
+from ._job import _range_problems as range_problems, dumps_job as dumps_job, job_from_dict as job_from_dict
 from ._params import (
     DEFAULT_FREE as DEFAULT_FREE,
     GAIN_MAX as GAIN_MAX,
@@ -30,6 +33,7 @@ from ._params import (
     unpack_one as unpack_one,
 )
 from ._problem import KeyRecord as KeyRecord
+from ._report import flagged as flagged
 from ._pyramid import Level as Level, LockedEdits as LockedEdits, bucket as bucket, level_factors as level_factors
 from ._residual import Anneal as Anneal, Coupling as Coupling, Fixed as Fixed, KeyData as KeyData
 from ._residual import blend_pair as blend_pair, make_pushes_sum as make_pushes_sum, residual as residual
