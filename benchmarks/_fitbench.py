@@ -107,7 +107,7 @@ def build_problem(seed: int, size: int, edits: int, keys: int, key: int, stage_i
     import jax
 
     from shadingrig.fit import FitSettings
-    from shadingrig.fit._synthetic import model_case
+    from shadingrig.fit.internal import model_case
     from shadingrig.fit.internal import RigSolver
 
     t0 = time.perf_counter()
@@ -558,7 +558,7 @@ def run_fit(a) -> dict[str, Any]:
 
     log = CompileLog()
     from shadingrig.fit import FitSettings, fit_rig
-    from shadingrig.fit._synthetic import model_case, score
+    from shadingrig.fit.internal import model_case, score
 
     t0 = time.perf_counter()
     case = model_case(a.seed, size=a.size, edits=a.edits, keys=a.keys)

@@ -39,8 +39,8 @@ def make_jobs(root: Path, n: int, size: int) -> Path:
     """``n`` small jobs under ``root`` and ``root/manifest.jsonl`` listing them."""
     from PIL import Image, ImageDraw
 
-    from shadingrig.fit._job import job_from_dict
-    from shadingrig.fit._paintover import write_paintover
+    from shadingrig.fit.internal import job_from_dict
+    from shadingrig.fit import write_paintover
 
     rng = np.random.default_rng(0)
     camera = {"position": [-2.494, 1.252, 11.76], "target": [-2.494, 1.252, 4.104], "up": [0, 1, 0], "fov": 30,

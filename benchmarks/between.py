@@ -96,7 +96,7 @@ GOALS = {"model_median": 0.97, "model_worst": 0.93, "drawn_median": 0.92, "drawn
 
 # ------------------------------------------------------------------ cases and jobs
 def build_cases(n_model: int, n_drawn: int, n_keys: int, size: int) -> dict[str, list]:
-    from shadingrig.fit._synthetic import moving_drawn_case, moving_keys_case, moving_model_case, suzanne_stroke_case
+    from shadingrig.fit.internal import moving_drawn_case, moving_keys_case, moving_model_case, suzanne_stroke_case
 
     return {
         "model": [moving_model_case(s, size) for s in range(n_model)],
@@ -251,7 +251,7 @@ class Scene:
         return np.asarray(lights), np.asarray(offs)
 
     def todo_tones(self, todo: tuple[np.ndarray, np.ndarray], light) -> np.ndarray:
-        from shadingrig.rigs._interp import linear_weights
+        from shadingrig.rigs.internal import linear_weights
 
         lights, offs = todo
         w = np.ones(1) if len(lights) == 1 else linear_weights(lights, np.asarray(light, np.float64))
@@ -259,7 +259,7 @@ class Scene:
         return np.where(self.mask, np.where(s <= self.tau, 0, 1), -1).astype(np.int8)
 
     def iou(self, pred, truth) -> float:
-        from shadingrig.fit._metrics import shadow_iou
+        from shadingrig.fit import shadow_iou
 
         return shadow_iou(pred, truth, self.mask)
 
@@ -295,7 +295,7 @@ def held_out_row(kind: str, bc, new: dict, old: dict | None, margin: float = TOD
            "compile_s": {"new": new["compile_s"], "old": old["compile_s"] if old else None},
            "edits": {"new": len(rig.edits), "old": len(old_rig.edits) if old_rig else None}}
     if bc.shape is not None:
-        from shadingrig.fit._sweep import region_kept, stability, sweep_ts
+        from shadingrig.fit.internal import region_kept, stability, sweep_ts
 
         ts = sweep_ts(SWEEP_LIGHTS, include_ends=True)
         lights = [bc.light(t) for t in ts]

@@ -22,7 +22,7 @@ import numpy as np
 
 def run(kind: str, seeds, size: int, verbose: bool = True) -> list[dict]:
     from shadingrig.fit import FitSettings, fit_rig
-    from shadingrig.fit._synthetic import drawn_case, model_case, score
+    from shadingrig.fit.internal import drawn_case, model_case, score
 
     rows = []
     for seed in seeds:

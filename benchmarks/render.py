@@ -25,7 +25,7 @@ import numpy as np
 
 from gbuffer import bench_setup, median_time, time_gbuffer  # benchmarks/gbuffer.py (this script's folder is on sys.path)
 from shadingrig.render import BACKENDS, Camera, field, gbuffer, shading_field
-from shadingrig.render._shade import rig_axes, rig_edit_params
+from shadingrig.render.internal import rig_axes, rig_edit_params
 from shadingrig.rigs import Edit, Key, Rig, light_from_angles
 
 REPEAT = 5

@@ -28,15 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
-from shadingrig.render import Camera, load_mesh
-from shadingrig.render._viewer import CHROMIUM_ARGS, chromium_path, file_url, view_rig, viewer_html
+from shadingrig.render import Camera, load_mesh, view_rig, viewer_html
+from shadingrig.render.internal import CHROMIUM_ARGS, chromium_path, file_url
 
 WIDTH, HEIGHT = 1280, 720
 TRIANGLES = 100_000
 
 
 def rig_16_edits():
-    from shadingrig.fit._synthetic import model_case
+    from shadingrig.fit.internal import model_case
 
     case = model_case(11, size=96, edits=16, keys=4, mesh_name="spot", min_effect=0.0005)
     assert len(case.truth.edits) == 16 and all(len(e.keys) == 4 for e in case.truth.edits)

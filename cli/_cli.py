@@ -242,9 +242,9 @@ def fit_limit_overrides(**options) -> dict:
             out[name] = [float(parts[0]), float(parts[1])]
         except ValueError:
             raise ShadingRigError(f"--{name.replace('_', '-')} must be MIN:MAX (two numbers), got {value!r}") from None
-        from shadingrig.fit._job import _range_problems
+        from shadingrig.fit.internal import range_problems
 
-        problems = _range_problems(name, out[name])
+        problems = range_problems(name, out[name])
         if problems:
             raise ShadingRigError(problems[0].replace(f"fit.{name}", f"--{name.replace('_', '-')}"))
     return out
@@ -265,7 +265,7 @@ def fit_summary_lines(summary: dict) -> list[str]:
     """What ``shadingrig fit`` prints: per key, between neighbouring keys, leave-one-key-out, the files."""
     lines = [f"{k['name']}: IoU {k['iou']:.3f}  accuracy {k['accuracy']:.4f}  boundary {k['boundary_px']:.2f} px"
              for k in summary["keys"]]
-    from shadingrig.fit._report import flagged
+    from shadingrig.fit.internal import flagged
 
     pairs = summary.get("stability") or []
     if pairs:

@@ -233,7 +233,7 @@ def run_demo(out: str | os.PathLike[str], *, fit: bool = True, quiet: bool = Fal
         return None
 
     from shadingrig.fit import load_job, run_job, write_paintover
-    from shadingrig.fit._job import job_from_dict
+    from shadingrig.fit.internal import job_from_dict
 
     paint = out / "paint"
     job_data = {

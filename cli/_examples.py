@@ -83,7 +83,8 @@ def copy_example(name: str, out_dir: str | os.PathLike[str], *, force: bool = Fa
     ``ShadingRigError`` names the first one. **Returns:** the paths written (mesh, job).
     """
     from shadingrig.examples import example_path
-    from shadingrig.fit._job import dumps_job, load_job
+    from shadingrig.fit import load_job
+    from shadingrig.fit.internal import dumps_job
     from shadingrig.render import load_mesh
 
     example = example_named(name)

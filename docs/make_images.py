@@ -112,7 +112,7 @@ def demo_images(demo: Path) -> None:
 def between_strip(rig, bc, count: int = 5) -> np.ndarray:
     """Rig row (key A's painting, the rig at ``count`` lights strictly between the keys, key B's painting)
     over the plain row (the plain toon at the same lights), cropped to the mesh."""
-    from shadingrig.fit._sweep import sweep_ts
+    from shadingrig.fit.internal import sweep_ts
     from shadingrig.render import gbuffer, render_tones, tone_rgba
 
     gb = gbuffer(bc.case.mesh, bc.camera)
@@ -131,7 +131,7 @@ def between_strip(rig, bc, count: int = 5) -> np.ndarray:
 
 def suzanne_between_images(size: int = 128) -> None:
     from shadingrig.fit import FitSettings, fit_rig
-    from shadingrig.fit._synthetic import suzanne_stroke_case
+    from shadingrig.fit.internal import suzanne_stroke_case
 
     bc = suzanne_stroke_case(size)
     rig = fit_rig(bc.case.mesh, bc.case.keys, bc.case.toon, settings=FitSettings(max_edits=8)).rig

@@ -13,6 +13,9 @@ wants ``shadingrig.fit`` (``fit_rig``, ``run_job``, …). docs/fitter.md says wh
   :class:`KeyData`, :class:`Fixed`, :class:`Coupling`);
 - packing (:func:`pack`, :func:`unpack`, :class:`Scale`, :func:`anchor_frames`, …) and the shell;
 - the output rig: :func:`build_rig`;
+- test problems for the benchmarks and tests: :func:`model_case`, :func:`drawn_case`, the moving cases of
+  the between-keys sweep, :func:`score`, and the sweep's measures (:func:`sweep_ts`, :func:`region_kept`,
+  :func:`stability`, :func:`slerp`, :func:`neighbour_pairs`);
 - for the command line: :func:`job_from_dict`, :func:`dumps_job`, :func:`range_problems` (a ``fit.*_range``
   option's problems, as a job's), :func:`flagged` (a pair of keys whose rig flickers more than the plain toon).
 """
@@ -58,3 +61,8 @@ from ._solve import (
 from ._solver import WORKING_SET_MIN as WORKING_SET_MIN, RigSolver as RigSolver, Start as Start, neighbours as neighbours
 from ._values import EditSet as EditSet, EditValues as EditValues, edit_params as edit_params, from_rig as from_rig
 from ._values import from_seeds as from_seeds, no_edits as no_edits
+from ._sweep import neighbour_pairs as neighbour_pairs, region_kept as region_kept, slerp as slerp
+from ._sweep import stability as stability, sweep_ts as sweep_ts
+from ._synthetic import drawn_case as drawn_case, model_case as model_case, moving_drawn_case as moving_drawn_case
+from ._synthetic import moving_keys_case as moving_keys_case, moving_model_case as moving_model_case
+from ._synthetic import score as score, suzanne_stroke_case as suzanne_stroke_case

@@ -22,6 +22,7 @@ from ._parameters import KEY_SCALARS as KEY_SCALARS, PARAMETER as PARAMETER, PAR
 from ._rig import (
     KEY_DEFAULTS as KEY_DEFAULTS,
     KEY_PARAMS as KEY_PARAMS,
+    UNITS as UNITS,
     VERSION as VERSION,
     Edit as Edit,
     Key as Key,

@@ -8,6 +8,7 @@ in pyproject.toml, checked by tests/test_house.py).
 
 from ._blend import blend_plan as blend_plan
 from ._errors import why_not_a_file as why_not_a_file
+from ._interp import linear_weights as linear_weights
 from ._jsonfile import ODD_JSON as ODD_JSON, read_json as read_json
 from ._lights import FORWARD_AXES as FORWARD_AXES, UP_AXES as UP_AXES
 from ._lights import given_numbers as given_numbers, parse_light_arg as parse_light_arg

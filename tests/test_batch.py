@@ -34,9 +34,8 @@ from shadingrig.batch import (
     worker_env,
 )
 from shadingrig.fit import write_paintover
-from shadingrig.fit._job import job_from_dict
-from shadingrig.rigs import Rig, ShadingRigError
-from shadingrig.rigs import ProblemsError
+from shadingrig.fit.internal import job_from_dict
+from shadingrig.rigs import ProblemsError, Rig, ShadingRigError
 
 pytestmark = pytest.mark.xdist_group("batch")  # module fixtures: one worker runs this file
 

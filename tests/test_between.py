@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from shadingrig.fit import FitSettings, fit_rig
-from shadingrig.fit._sweep import slerp
+from shadingrig.fit.internal import slerp
 from shadingrig.fit._synthetic import (
     held_out_iou,
     kept_along,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from shadingrig.render import Camera
-from shadingrig.rigs._errors import ShadingRigError
+from shadingrig.rigs import ShadingRigError
 
 PERSP = Camera(position=(1.0, 2.0, 5.0), target=(0.0, 0.5, 0.0), up=(0, 1, 0), fov=40, width=101, height=51)
 ORTHO = Camera(

@@ -16,11 +16,10 @@ import pytest
 from _support import load_test_module
 
 import shadingrig.fit._run as run_module
-from shadingrig.fit._job import FitOptions, load_job
+from shadingrig.fit import FitOptions, load_job
 from shadingrig.fit._names import LEAN, auto_name, character_axes, name_edits, place_words
 from shadingrig.render import gbuffer, render_tones
-from shadingrig.rigs import Key, Rig, ShadingRigError
-from shadingrig.rigs import Edit
+from shadingrig.rigs import Edit, Key, Rig, ShadingRigError
 
 pytestmark = pytest.mark.xdist_group("edit_names")  # module fixtures: one worker runs this file
 
@@ -230,7 +229,7 @@ def test_the_parameter_maps_keep_the_artists_ranges():
     import jax.numpy as jnp
 
     from shadingrig.fit._params import Scale, anchor_frames, from_raw, position_from_raw, to_raw
-    from shadingrig.fit._shell import make_shell, outer_radius_np
+    from shadingrig.fit.internal import make_shell, outer_radius_np
 
     mesh = ft.load_mesh(ft.MESH_PATH)
     pivot = np.asarray(mesh.centre, float)
@@ -297,7 +296,7 @@ def test_bad_limits_are_one_line_before_any_solve(fitted, tmp_path, monkeypatch,
 def test_a_real_fit_keeps_the_artists_limits(tmp_path):
     """Suzanne at 64², one key, a dark ellipse painted over the lit face (``test_fit_cli``'s loop), fitted as it is
     and within limits that the plain fit's edit is outside: the limited fit's every key keeps them."""
-    from shadingrig.fit._shell import make_shell, outer_radius_np
+    from shadingrig.fit.internal import make_shell, outer_radius_np
     from shadingrig.render import Camera, load_mesh
 
     mesh = load_mesh(ft.MESH_PATH)
@@ -341,7 +340,7 @@ def test_fit_prints_each_edit_with_what_it_does_and_serves(fitted, tmp_path, mon
 
 
 def test_the_jobs_units_reach_the_rig_and_a_bad_unit_is_refused(fitted, tmp_path, monkeypatch):
-    from shadingrig.rigs._rig import UNITS
+    from shadingrig.rigs import UNITS
 
     schema = json.loads((run_module.Path(run_module.__file__).parent / "schema" / "job.schema.json").read_text())
     assert schema["properties"]["units"]["enum"] == list(UNITS)  # one list of units for jobs and rigs

@@ -144,7 +144,7 @@ def suzanne_rig_v2(path: Path, kind: str | None = None) -> Path:
 
 def v2_lights() -> dict[str, list[float]]:
     """Lights where the v2 rig's 5-key edit blends in each of MODEL.md's cases (checked in the test)."""
-    from shadingrig.rigs._blend import blend_plan
+    from shadingrig.rigs.internal import blend_plan
 
     five = blend_plan(np.asarray(V2_KEYS["glint"]))
     X, cc = np.asarray(five["points"]), np.asarray(five["centre"])
@@ -813,7 +813,7 @@ def test_addon_parameter_block_is_the_table():
     """The add-on imports nothing of shadingrig, so the parameter table and the units reach it as a generated
     block; the shipped template's block is what the table writes today, and it reads back as the table."""
     from shadingrig.rigs import KEY_DEFAULTS, KEY_SCALARS, PARAMETER
-    from shadingrig.rigs._rig import UNITS
+    from shadingrig.rigs import UNITS
     from shadingrig.rigs.export._addon_table import BEGIN, END, table_block, with_table_block
     from shadingrig.rigs.export._blender import template_source
 
@@ -837,7 +837,7 @@ def test_addon_parameter_block_is_the_table():
 
 
 def test_no_bpy_python_says_what_to_install(tmp_path, monkeypatch):
-    from shadingrig.rigs._errors import ShadingRigError
+    from shadingrig.rigs import ShadingRigError
     from shadingrig.rigs.export import _blender
 
     rig = Rig.load(suzanne_rig(tmp_path / "rig.json"))

@@ -22,8 +22,7 @@ import numpy as np
 import pytest
 from _support import load_test_module
 
-from shadingrig.rigs import Rig, validate_rig
-from shadingrig.rigs._errors import RigError
+from shadingrig.rigs import Rig, RigError, validate_rig
 from shadingrig.rigs.export import IDENTIFIER_MAX, addon_source, export_rig, rig_name, safe_identifier, unique_identifiers
 
 

@@ -19,8 +19,7 @@ from PIL import Image
 import shadingrig.fit._run as run_module
 from shadingrig.examples import example_path
 from shadingrig.fit import fit_rig, run_job
-from shadingrig.fit.internal import SHELL_MAX, SHELL_MIN, make_shell, outer_radius_np
-from shadingrig.fit._synthetic import drawn_case, model_case, score
+from shadingrig.fit.internal import SHELL_MAX, SHELL_MIN, drawn_case, make_shell, model_case, outer_radius_np, score
 from shadingrig.fit._targets import write_labels_png
 from shadingrig.render import Camera, gbuffer, load_mesh, render_tones
 from shadingrig.rigs import (
@@ -352,7 +351,7 @@ def check_multi_key_rig(rig: Rig, lights: np.ndarray, mesh) -> None:
     """What the fitter promises of a rig made from keys at ``lights`` (in order): MODEL.md version 2's
     linear blend, one key per light, one gain sign per edit, rotations unwrapped between neighbouring keys,
     locators in the shell just outside the mesh."""
-    from shadingrig.fit._sweep import neighbour_pairs
+    from shadingrig.fit.internal import neighbour_pairs
 
     assert rig.interpolation == "linear"
     assert len({e.name for e in rig.edits}) == len(rig.edits)

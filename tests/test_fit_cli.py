@@ -24,7 +24,8 @@ from typer.testing import CliRunner
 
 import shadingrig.fit._run as run_module
 from shadingrig._cli import app
-from shadingrig.fit._fit import FitOutcome, KeyRecord
+from shadingrig.fit import FitOutcome
+from shadingrig.fit.internal import KeyRecord
 from shadingrig.render import Camera, gbuffer, load_mesh, render_tones
 from shadingrig.rigs import Rig
 
@@ -293,7 +294,7 @@ def test_init_reaches_the_fit_with_its_locked_edits(loop, tmp_path, stub_fit):
 
 # ------------------------------------------- three keys: between keys and leave-one-key-out
 from shadingrig.fit._report import strip_scale  # noqa: E402
-from shadingrig.fit._sweep import neighbour_pairs, slerp  # noqa: E402
+from shadingrig.fit.internal import neighbour_pairs, slerp  # noqa: E402
 
 KEY_NAMES = ("key_a", "key_b", "key_c")
 KEY_LIGHTS = dict(zip(KEY_NAMES, slerp(ft.unit((-0.7, 0.5, 0.45)), ft.unit((0.5, 0.55, 0.65)), np.array([0.0, 0.45, 1.0]))))

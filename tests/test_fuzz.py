@@ -146,7 +146,7 @@ def _job_base(tmp_path: Path) -> dict:
 
 
 def test_job_reader_raises_only_its_own_error(tmp_path):
-    from shadingrig.fit._job import job_from_dict
+    from shadingrig.fit.internal import job_from_dict
 
     base = _job_base(tmp_path)
     tally = Tally("job_from_dict")
@@ -164,7 +164,7 @@ def test_job_reader_raises_only_its_own_error(tmp_path):
 def test_target_reader_raises_only_its_own_error(tmp_path):
     from PIL import Image
 
-    from shadingrig.fit._targets import read_target
+    from shadingrig.fit import read_target
 
     good = io.BytesIO()
     Image.new("RGBA", (16, 16), (77, 77, 77, 255)).save(good, format="PNG")

@@ -7,9 +7,8 @@ import warnings
 import numpy as np
 import pytest
 
-from shadingrig.render import Camera, GBuffer, gbuffer, mesh_from_arrays
-from shadingrig.render import _mitsuba
-from shadingrig.rigs._errors import ShadingRigError
+from shadingrig.render import Camera, GBuffer, _mitsuba, gbuffer, mesh_from_arrays
+from shadingrig.rigs import ShadingRigError
 
 # One triangle, v0 = origin, v1 on +x, v2 on +y, seen from +z, with distinct vertex normals.
 TRI_V = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])

@@ -147,7 +147,7 @@ def test_a_rig_file_past_64_mib_is_refused_before_it_is_read(tmp_path):
                                             ("8192x8192", None), ("8193x10", "at most 8192")])
 def test_camera_sizes_are_bounded(size, fragment):
     from shadingrig.render import Camera
-    from shadingrig.rigs._errors import ShadingRigError
+    from shadingrig.rigs import ShadingRigError
 
     w, h = (int(x) for x in size.split("x"))
     d = {"position": [0, 0, 5], "target": [0, 0, 0], "fov": 30, "width": w, "height": h}
@@ -252,7 +252,7 @@ def test_a_read_only_output_folder_is_refused_before_any_work(tmp_path, monkeypa
 
 def test_a_job_light_of_1e300_is_a_direction(tmp_path):
     """It ran the whole solve, then failed with "light has zero length" and no JSON path."""
-    from shadingrig.fit._job import job_from_dict
+    from shadingrig.fit.internal import job_from_dict
 
     job = job_from_dict({"mesh": str(RIG.parent / "meshes" / "spot.obj"), "camera": json.loads(CAMERA.read_text()),
                          "keyframes": [{"name": "k", "light": [-0.81, 1e300, -0.35]}]}, tmp_path, require_targets=False)

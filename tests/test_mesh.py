@@ -11,7 +11,7 @@ import trimesh
 
 from shadingrig.render import Mesh, load_mesh, mesh_from_arrays
 from shadingrig.rigs._mesh import angle_weighted_normals, merge_by_position
-from shadingrig.rigs._errors import ShadingRigError
+from shadingrig.rigs import ShadingRigError
 
 
 MESHES = Path(__file__).resolve().parent.parent / "examples" / "meshes"

@@ -12,7 +12,7 @@ import pytest
 from _support import random_scalars
 from shadingrig.rigs import PARAMETERS
 from shadingrig.render import EditParams, edit_push, field, tones
-from shadingrig.render._model import soft_tones
+from shadingrig.render.internal import soft_tones
 
 UP = np.array([0.0, 1.0, 0.0])
 FWD = np.array([0.0, 0.0, 1.0])

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from shadingrig.fit._job import load_job
+from shadingrig.fit import load_job
 from shadingrig.fit._paintover import plain_tones, write_paintover
 from shadingrig.fit._targets import TEMPLATE_GREYS, check_target, read_target
 from shadingrig.render import gbuffer, load_mesh, render_tones

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from shadingrig.fit._metrics import key_metrics
+from shadingrig.fit import key_metrics
 from shadingrig.fit._report import (
     DIFF_COLOURS,
     TONE_COLOURS,
@@ -179,7 +179,7 @@ def test_display_scale(size):
 def test_report_of_a_real_render(tmp_path: Path):
     """Suzanne's plain toon, a one-edit rig as the fit and a moved edit as the painting."""
     from shadingrig.render import Camera, gbuffer, load_mesh, render_tones
-    from shadingrig.render._embree import has_embree
+    from shadingrig.render.internal import has_embree
     from shadingrig.rigs import Edit, Key, Rig
 
     mesh = load_mesh(Path(__file__).resolve().parent.parent / "examples" / "meshes" / "suzanne.obj")
@@ -349,8 +349,8 @@ def test_between_keys_renders_the_rig_along_the_sweep(tmp_path: Path):
     at the slerped lights from key A's camera; key B's painting at the end where B was painted from the same
     camera, the rig at B's light where not; the plain toon is stable; the figures match a sweep done here."""
     from shadingrig.fit._between import between_keys, stability_rows
-    from shadingrig.fit._fit import KeySpec, Painting
-    from shadingrig.fit._sweep import slerp, stability, sweep_ts
+    from shadingrig.fit import KeySpec, Painting
+    from shadingrig.fit.internal import slerp, stability, sweep_ts
     from shadingrig.render import Camera, gbuffer, load_mesh, render_tones
     from shadingrig.rigs import Edit, Key, Rig
 

@@ -23,8 +23,8 @@ from typer.testing import CliRunner
 import shadingrig.fit._run as run_module
 from shadingrig._cli import app
 from shadingrig.examples import example_path
-from shadingrig.fit import read_target
-from shadingrig.fit._fit import FitOutcome, KeyRecord
+from shadingrig.fit import FitOutcome, read_target
+from shadingrig.fit.internal import KeyRecord
 from shadingrig.render import Camera, load_mesh
 from shadingrig.rigs import Edit, Key, Rig
 

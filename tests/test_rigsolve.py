@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from shadingrig.examples import example_path
-from shadingrig.fit._synthetic import model_case
+from shadingrig.fit.internal import model_case
 from shadingrig.fit.internal import (FADE_GAIN, GAIN_MAX, SHELL_MAX, SHELL_MIN, Anneal, EditValues, Region, RigSolver, Scale,
                                      anchor_frames, build_rig, from_rig, group_regions, make_pushes_sum, make_shell,
                                      neighbours, outer_radius_np, position_to_raw, residual, seed_group, unpack,

@@ -8,7 +8,7 @@ import numpy as np
 import optimistix as optx
 import pytest
 
-from shadingrig.fit._synthetic import model_case
+from shadingrig.fit.internal import model_case
 from shadingrig.fit.internal import (MAX_STEPS, WORKING_SET_MIN, Anneal, RigSolver, Stage, StepBudget, bucket, compiled,
                                      lm_solver, make_pushes_sum, residual, run_stage)
 

@@ -183,7 +183,7 @@ def test_a_target_of_the_wrong_size_is_refused_from_its_header(tmp_path, monkeyp
     """An 8000² target was decoded (2.2 GB, 9.6 s) before its size was refused; a bomb raised Pillow's error."""
     from PIL import ImageFile
 
-    from shadingrig.fit._targets import read_target
+    from shadingrig.fit import read_target
 
     big = tmp_path / "big.png"
     Image.new("L", (8000, 8000), 0).save(big)
@@ -201,7 +201,7 @@ def test_a_target_of_the_wrong_size_is_refused_from_its_header(tmp_path, monkeyp
 
 
 def test_targets_that_are_folders_or_link_loops_say_so(tmp_path):
-    from shadingrig.fit._targets import read_target
+    from shadingrig.fit import read_target
 
     (tmp_path / "dir.png").mkdir()
     with pytest.raises(ShadingRigError, match="dir.png: the target is a folder, not an image"):

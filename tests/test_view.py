@@ -20,8 +20,8 @@ from typer.testing import CliRunner
 from conftest import missing  # noqa: E402
 from shadingrig._cli import app
 from shadingrig.examples import example_path
-from shadingrig.render import Camera, gbuffer, load_mesh, render_tones
-from shadingrig.render._viewer import CHROMIUM_ARGS, chromium_path, file_url, read_tones, viewer_html
+from shadingrig.render import Camera, gbuffer, load_mesh, render_tones, viewer_html
+from shadingrig.render.internal import CHROMIUM_ARGS, chromium_path, file_url, read_tones
 from shadingrig.rigs import Edit, Rig, Toon
 
 pytestmark = pytest.mark.xdist_group("view")  # one worker, one browser for the file
@@ -144,7 +144,7 @@ def test_the_page_parts_ship_as_package_data():
     import tomllib
     from importlib import resources
 
-    from shadingrig.render._viewer import TEMPLATE_FILES
+    from shadingrig.render.internal import TEMPLATE_FILES
 
     folder = resources.files("shadingrig.render").joinpath("viewer")
     assert sorted(p.name for p in folder.iterdir() if p.is_file()) == sorted(TEMPLATE_FILES)
@@ -197,7 +197,7 @@ def test_parity_bundled_rig_four_lights(tmp_path, page):
 
 
 def _model_rig(mesh_name: str, edits: int, keys: int, seed: int) -> tuple[Rig, Camera]:
-    from shadingrig.fit._synthetic import model_case
+    from shadingrig.fit.internal import model_case
 
     case = model_case(seed, size=96, edits=edits, keys=keys, mesh_name=mesh_name)
     cam = case.keys[0].paintings[0].camera.with_size(256, 256)
@@ -222,12 +222,12 @@ def test_parity_model_rigs(tmp_path, page, mesh_name, edits):
 
 def test_parity_three_keys_between(tmp_path, page):
     """A 3-key rig (one triangle of the linear blend) inside its triangle, on an edge, and outside it."""
-    from shadingrig.fit._synthetic import moving_keys_case
+    from shadingrig.fit.internal import moving_keys_case
 
     bc = moving_keys_case(1, size=96, keys=3, edits=3)
     rig = bc.case.truth
     assert all(len(e.keys) == 3 for e in rig.edits)
-    from shadingrig.rigs._blend import blend_plan
+    from shadingrig.rigs.internal import blend_plan
 
     k = [np.asarray(x.light) for x in rig.edits[0].keys]
     assert len(blend_plan(np.asarray(k))["triangles"]) == 1
@@ -389,7 +389,7 @@ def test_drag_the_light(tmp_path, page):
 def test_job_paintings_over_their_keys(tmp_path, page):
     """--job: each keyframe's painting is shown when the view is at its camera and light, and not elsewhere."""
     from shadingrig.fit import load_job, write_paintover
-    from shadingrig.fit._job import job_from_dict
+    from shadingrig.fit.internal import job_from_dict
 
     rig = Rig.load(RIG)
     cam = dict(CAMERA, width=128, height=128)
@@ -439,7 +439,7 @@ def test_report_embeds_the_live_rig(tmp_path, page):
 
     from shadingrig._commands import _paint_demo, _png_bytes
     from shadingrig.fit import load_job, run_job, write_paintover
-    from shadingrig.fit._job import job_from_dict
+    from shadingrig.fit.internal import job_from_dict
     from shadingrig.rigs import write_bytes_atomic
 
     cam = dict(CAMERA, width=96, height=96)
