@@ -292,7 +292,7 @@ def _view_ok(camera: Camera, v: np.ndarray) -> bool:
     """``_light``'s rule: 40–110° off the view direction and not from far below."""
     view = _unit(np.asarray(camera.position) - np.asarray(camera.target))
     ang = math.degrees(math.acos(np.clip(v @ view, -1, 1)))
-    return 40 <= ang <= 110 and v[1] > -0.3
+    return 40 <= ang <= 110 and bool(v[1] > -0.3)
 
 
 def _light_path(camera: Camera, rng: np.random.Generator, lo_deg: float, hi_deg: float) -> tuple[np.ndarray, np.ndarray]:

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Bool, Float, Int
 
-from shadingrig.rigs import OFF, OUTLINE, Rig, ShadingRigError, normalize_light, rig_params
+from shadingrig.rigs import OFF, OUTLINE, LightLike, Rig, ShadingRigError, Vector3, normalize_light, rig_params
 from shadingrig.rigs.internal import FORWARD_AXES, UP_AXES
 
 from ._model import as_params, field, tones
@@ -33,7 +33,7 @@ def rig_axes(rig: Rig) -> tuple[jnp.ndarray, jnp.ndarray]:
     return jnp.asarray(UP_AXES[rig.up], dtype=dt), jnp.asarray(FORWARD_AXES[rig.up], dtype=dt)
 
 
-def rig_edit_params(rig: Rig, light: Float[np.ndarray, " 3"], frame: float | None = None):
+def rig_edit_params(rig: Rig, light: Vector3, frame: float | None = None):
     """Every edit's parameters at ``light`` (or ``frame``) as a stacked ``EditParams``."""
     return as_params(rig_params(rig, np.asarray(light, dtype=np.float64), frame))
 
@@ -42,7 +42,7 @@ def shading_field(
     rig: Rig,
     position: Float[np.ndarray, "*batch 3"],
     normal: Float[np.ndarray, "*batch 3"],
-    light: Float[np.ndarray, " 3"],
+    light: LightLike,
     visible: Bool[np.ndarray, "*batch"] | None = None,
     frame: float | None = None,
 ) -> Float[np.ndarray, "*batch"]:
@@ -94,7 +94,7 @@ def view_vectors(camera: "Camera", position: Float[np.ndarray, "*batch 3"]) -> F
 
 
 def render_field(
-    rig: Rig, gbuffer: "GBuffer", light: Float[np.ndarray, " 3"], frame: float | None = None
+    rig: Rig, gbuffer: "GBuffer", light: LightLike, frame: float | None = None
 ) -> Float[np.ndarray, "H W"]:
     """The field ``S`` over a G-buffer's pixels, NaN off the mesh."""
     if rig.toon.cast_shadows and gbuffer.visible is None:
@@ -106,7 +106,7 @@ def render_field(
 def render_tones(
     rig: Rig,
     gbuffer: "GBuffer",
-    light: Float[np.ndarray, " 3"],
+    light: LightLike,
     camera: "Camera",
     frame: float | None = None,
 ) -> Int[np.ndarray, "H W"]:

@@ -17,7 +17,7 @@ from ._interp import (
     self_weights as self_weights,
 )
 from ._mesh import MESH_FORMATS as MESH_FORMATS, Mesh as Mesh, load_mesh as load_mesh, mesh_from_arrays as mesh_from_arrays
-from ._lights import light_from_angles as light_from_angles, normalize_light as normalize_light
+from ._lights import LightLike as LightLike, Vector3 as Vector3, light_from_angles as light_from_angles, normalize_light as normalize_light
 from ._parameters import KEY_SCALARS as KEY_SCALARS, PARAMETER as PARAMETER, PARAMETERS as PARAMETERS, Parameter as Parameter
 from ._rig import (
     KEY_DEFAULTS as KEY_DEFAULTS,

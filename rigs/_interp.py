@@ -30,6 +30,7 @@ from jaxtyping import Float
 
 from ._blend import blend_plan, blend_positions, plan_weights
 from ._errors import ShadingRigError
+from ._lights import Vector3
 from ._rig import KEY_PARAMS, Edit, Key, Rig, Vec3, stack_keys
 
 DOMINANCE = 0.99
@@ -167,7 +168,7 @@ def edit_at_frame(edit: Edit, frame: float) -> dict[str, np.ndarray]:
     return blend_keys(edit.keys, frame_weights(frames, frame))  # type: ignore[arg-type]
 
 
-def rig_params(rig: Rig, light: Float[np.ndarray, " 3"], frame: float | None = None) -> dict[str, np.ndarray]:
+def rig_params(rig: Rig, light: Vector3, frame: float | None = None) -> dict[str, np.ndarray]:
     """Every edit's parameters at ``light`` (or ``frame`` for ``drive: "frame"``), stacked over edits.
 
     **Returns:** ``position (E, 3)``, ``pivot (E, 3)``, scalars ``(E,)`` for

@@ -12,13 +12,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any, Literal
+from typing import Any, Literal, Union
 
+import jaxtyping
 import numpy as np
 
 from ._errors import ShadingRigError
 
 Up = Literal["Y", "Z"]
+
+Vector3 = Union[jaxtyping.Real[np.ndarray, " 3"], Sequence[Union[float, int]]]
+"""Three numbers as a user gives a direction: a ``(3,)`` array (floats or ints) or a list or tuple."""
+LightLike = Union[Vector3, Mapping[str, Union[float, int]]]
+"""A light as ``normalize_light`` reads it: three numbers ``[x, y, z]`` or ``{"azimuth": deg, "elevation": deg}``."""
 
 UP_AXES: dict[str, tuple[float, float, float]] = {"Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 """The rig's up axis ``a`` for each ``up`` value."""
