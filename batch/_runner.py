@@ -117,20 +117,6 @@ def now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
 
 
-def _progress_line(ev: Mapping[str, Any]) -> str | None:
-    """The log line of a fit's progress event (as ``shadingrig fit`` prints them off a terminal)."""
-    from shadingrig.fit import loo_prefix, loo_progress_line
-
-    pre = loo_prefix(ev)
-    if ev.get("event") == "key":
-        warm = f", warm start from {ev['warm_start']}" if ev.get("warm_start") else ""
-        return f"{pre}key {ev['index'] + 1}/{ev['of']} {ev['key']}{warm}"
-    if ev.get("event") == "stage":
-        return (f"{pre}  {ev['key']}: level {ev['level']} edits {ev['edits']} margin {ev['margin']:.3g} "
-                f"steps {ev['steps']} cost {ev['cost']:.3g} ({ev['seconds']:.2f} s)")
-    return loo_progress_line(ev)
-
-
 def _kill_hook(name: str) -> Callable[[], None] | None:
     """What :data:`KILL_HOOK_ENV` asks the worker fitting job ``name`` to do after a stage, if anything."""
     marker = None
@@ -174,7 +160,9 @@ class _JobLog:
     def progress(self, ev: dict[str, Any]) -> None:
         """``run_job``'s progress callback: a line per key and stage."""
         self.fit_started = True
-        line = _progress_line(ev)
+        from shadingrig.fit import progress_line
+
+        line = progress_line(ev)
         if line is not None:
             self.say(line)
         if self.hook is not None and ev.get("event") == "stage":

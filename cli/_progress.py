@@ -23,21 +23,14 @@ def make_progress(quiet: bool = False, stream=None) -> Iterator[Progress | None]
         yield None
         return
     stream = stream or sys.stderr
-    from shadingrig.fit import loo_prefix, loo_progress_line
+    from shadingrig.fit import progress_line
 
     if not stream.isatty():
         def plain(ev: dict[str, Any]) -> None:
-            pre = loo_prefix(ev)
             if ev["event"] == "warning":
                 print(f"warning: {ev['message']}", file=stream, flush=True)
-            elif ev["event"] == "key":
-                warm = f", warm start from {ev['warm_start']}" if ev.get("warm_start") else ""
-                print(f"{pre}key {ev['index'] + 1}/{ev['of']} {ev['key']}{warm}", file=stream, flush=True)
-            elif ev["event"] == "stage":
-                print(f"{pre}  {ev['key']}: level {ev['level']} edits {ev['edits']} margin {ev['margin']:.3g} "
-                      f"steps {ev['steps']} cost {ev['cost']:.3g} ({ev['seconds']:.2f} s)", file=stream, flush=True)
             else:
-                line = loo_progress_line(ev)
+                line = progress_line(ev)
                 if line is not None:
                     print(line, file=stream, flush=True)
 

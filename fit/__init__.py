@@ -4,13 +4,13 @@
 below it; ``load_job``, ``read_target``, ``write_paintover``, ``key_metrics``,
 ``leave_one_key_out`` and ``write_report`` are its stages;
 ``enable_compilation_cache`` turns on JAX's persistent cache, and
-``loo_prefix`` / ``loo_progress_line`` word the progress events of the
-leave-one-key-out refits. Batches of jobs are ``shadingrig.batch``.
+``progress_line`` words a fit's progress events (``loo_prefix`` /
+``loo_progress_line`` those of the leave-one-key-out refits). Batches of jobs are ``shadingrig.batch``.
 """
 
 from ._fit import FitOutcome as FitOutcome, FitSettings as FitSettings, KeySpec as KeySpec, Painting as Painting, fit_rig as fit_rig
 from ._job import FitOptions as FitOptions, Job as Job, Keyframe as Keyframe, load_job as load_job, write_job as write_job
-from ._loo import leave_one_key_out as leave_one_key_out, loo_prefix as loo_prefix, loo_progress_line as loo_progress_line
+from ._loo import leave_one_key_out as leave_one_key_out, loo_prefix as loo_prefix, loo_progress_line as loo_progress_line, progress_line as progress_line
 from ._metrics import boundary_error as boundary_error, key_metrics as key_metrics, pixel_accuracy as pixel_accuracy, shadow_iou as shadow_iou
 from ._paintover import write_paintover as write_paintover
 from ._report import KeyReport as KeyReport, write_report as write_report

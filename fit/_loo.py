@@ -141,3 +141,17 @@ def loo_progress_line(ev: Mapping[str, Any]) -> str | None:
 def loo_prefix(ev: Mapping[str, Any]) -> str:
     """``"  [without K] "`` for a refit's own events, ``""`` for the main fit's."""
     return f"  [without {ev['loo']}] " if ev.get("loo") else ""
+
+
+def progress_line(ev: Mapping[str, Any]) -> str | None:
+    """The plain line of one of ``fit_rig``'s progress events, as ``shadingrig fit`` prints them off a
+    terminal and a batch job's log holds them: a key, a stage, a leave-one-key-out refit (``None`` for
+    events with no line, e.g. warnings, which each caller words itself)."""
+    pre = loo_prefix(ev)
+    if ev.get("event") == "key":
+        warm = f", warm start from {ev['warm_start']}" if ev.get("warm_start") else ""
+        return f"{pre}key {ev['index'] + 1}/{ev['of']} {ev['key']}{warm}"
+    if ev.get("event") == "stage":
+        return (f"{pre}  {ev['key']}: level {ev['level']} edits {ev['edits']} margin {ev['margin']:.3g} "
+                f"steps {ev['steps']} cost {ev['cost']:.3g} ({ev['seconds']:.2f} s)")
+    return loo_progress_line(ev)
