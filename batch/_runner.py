@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from shadingrig.rigs import ShadingRigError, __version__, write_text_atomic
+from shadingrig.rigs import ShadingRigError, __version__, file_sha256, write_text_atomic
 
 from ._summary import DoneRecord, JobRow, JobSpec, failed_row
 from ._threads import limit_threads_in_process
@@ -44,11 +44,7 @@ def _file_digest(path: Path) -> str:
     key = (str(path), st.st_size, st.st_mtime_ns)
     digest = _FILE_HASHES.get(key)
     if digest is None:
-        h = hashlib.sha256()
-        with open(path, "rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                h.update(chunk)
-        digest = _FILE_HASHES[key] = h.hexdigest()
+        digest = _FILE_HASHES[key] = file_sha256(path)
     return digest
 
 
