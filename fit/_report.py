@@ -298,7 +298,7 @@ def _marks(locators: Sequence[Locator], scale: int, w: int, h: int, r: int) -> l
             continue
         x, y = float(xy[0]) * scale, float(xy[1]) * scale
         inside = 0 <= x <= w and 0 <= y <= h
-        x, y = min(max(x, r + 1), w - r - 2), min(max(y, r + 1), h - r - 2)
+        x, y = float(min(max(x, r + 1), w - r - 2)), float(min(max(y, r + 1), h - r - 2))  # held at the border: an int
         out.append((name, x, y, inside, _sign(float(gain))))
     return out
 
@@ -489,7 +489,7 @@ def _checker(height: int, width: int) -> UInt8[np.ndarray, "h w 4"]:
     return np.where(dark, np.array(_CHECKER[1], np.uint8), np.array(_CHECKER[0], np.uint8))
 
 
-def _fit_text(draw, text: str, width: float, font) -> str:
+def _fit_text(draw, text: str, width: int, font) -> str:
     if draw.textlength(text, font=font) <= width:
         return text
     while text and draw.textlength(text + "…", font=font) > width:

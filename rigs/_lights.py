@@ -55,7 +55,7 @@ def check_up(up: str, where: str = "up") -> Up:
     return up  # type: ignore[return-value]
 
 
-def light_from_angles(azimuth: float, elevation: float, up: Up = "Y") -> np.ndarray:
+def light_from_angles(azimuth: float | int, elevation: float | int, up: Up = "Y") -> np.ndarray:
     """The unit light vector for azimuth/elevation in degrees (MODEL.md's formula).
 
     **Arguments:** ``azimuth`` about the up axis, 0 towards +Z (Y up) in
