@@ -1,7 +1,8 @@
 """Shared fixtures: one per G-buffer backend (Mitsuba-tests style), and the bundled meshes.
 
-The geometry modules are imported under jaxtyping's import hook with beartype,
-so every annotated shape and dtype is checked while the tests run.
+Every library package (shadingrig.rigs, .render, .fit, .batch) is imported under jaxtyping's
+import hook with beartype (``--jaxtyping-packages`` in pyproject.toml's pytest addopts), so every
+annotated type, shape and dtype is checked while the tests run.
 """
 
 from __future__ import annotations
@@ -11,15 +12,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from jaxtyping import install_import_hook
 
-with install_import_hook(
-    ["shadingrig.rigs._mesh", "shadingrig.rigs._camera", "shadingrig.render._gbuffer",
-     "shadingrig.render._mitsuba", "shadingrig.render._embree"],
-    "beartype.beartype",
-):
-    from shadingrig.rigs import _camera, _mesh  # noqa: F401
-    from shadingrig.render import _embree, _gbuffer, _mitsuba  # noqa: F401
+from shadingrig.rigs import _mesh
+from shadingrig.render import _embree
+
 
 def missing(why: str) -> None:
     """A dependency CI is meant to install is missing: fail in CI (``CI`` set), skip elsewhere."""
