@@ -5,8 +5,10 @@ Prints:
 - the frame time at 1280×720 of Spot with 16 edits of 4 keys each (a model-made rig, linear blend), and
   of the same page with the plain toon shader (the page's "plain toon" mode: ``S = n · L``, the same
   bands), as the median over rounds that alternate the two, and their ratio (the issue's goal: ≤ 3×);
-  beside them the rig with the key blend inside the shading pass (``blend=inline``), which the page
-  uses where float render targets are missing;
+  beside them the same rig with every edit at every pixel (``cull=0``: the page before it culled edits
+  cluster by cluster, render/_clusters.py), the rig with the key blend inside the shading pass
+  (``blend=inline``), which the page uses where float render targets are missing, and the bundled
+  fitted rig (``examples/spot_rig.json``) with and without culling;
 - for a 100k-triangle mesh (Spot, midpoint-subdivided twice, and a strip of its triangles once more):
   the page's size in MB (goal ≤ 8), the time ``shadingrig view`` takes to write it, and the page's load
   time (navigation to the first frame drawn and waited for: the page is interactive; goal ≤ 2 s), with
@@ -85,6 +87,12 @@ def main(argv=None) -> int:
     cam = Camera.framing(mesh, WIDTH, HEIGHT, direction=(0.55, 0.25, -1.0))
     page_path = tmp / "spot16.html"
     page_path.write_text(viewer_html(rig, mesh), encoding="utf-8")
+    from shadingrig.examples import example_path
+    from shadingrig.rigs import Rig
+
+    fitted = Rig.load(example_path("spot_rig.json"))  # the demo's fitted rig, on the same mesh and camera
+    fitted_path = tmp / "fitted.html"
+    fitted_path.write_text(viewer_html(fitted, load_mesh(fitted.mesh_path)), encoding="utf-8")
 
     big = big_mesh(tmp / "spot_100k.obj")
     big_rig = rig.replace(mesh_path=str(big))
@@ -100,23 +108,36 @@ def main(argv=None) -> int:
         browser = p.chromium.launch(executable_path=exe, args=list(CHROMIUM_ARGS))
         page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
         results = {}
-        for blend in ("pass", "inline"):
+        stats = {}
+        for blend in ("pass", "nocull", "inline", "fitted", "fitted-nocull"):
             q = {"camera": cam.to_dict(), "ui": "0"}
             if blend == "inline":
                 q["blend"] = "inline"
-            page.goto(file_url(page_path, q))
+            if blend.endswith("nocull"):
+                q["cull"] = "0"
+            page.goto(file_url(fitted_path if blend.startswith("fitted") else page_path, q))
             page.wait_for_function("window.shadingrig && window.shadingrig.ready", timeout=120_000)
             w, h = page.evaluate("[document.getElementById('sr-canvas').width, document.getElementById('sr-canvas').height]")
             assert (w, h) == (WIDTH, HEIGHT), (w, h)
             # the inline blend is ~10x slower a frame: fewer frames for it
-            results[blend] = time_frames(page, args.frames, args.rounds) if blend == "pass" else time_frames(page, 2, 1)
-        cover = page.evaluate("(() => { const t = shadingrig.readTones(); const s = atob(t.tones); let n = 0;"
-                              " for (let i = 0; i < s.length; i++) if (s.charCodeAt(i)) n++; return n / s.length; })()")
+            results[blend] = time_frames(page, 2, 1) if blend == "inline" else time_frames(page, args.frames, args.rounds)
+            stats[blend] = page.evaluate("shadingrig.cullStats || null")
+            if blend == "pass":
+                cover = page.evaluate("(() => { const t = shadingrig.readTones(); const s = atob(t.tones); let n = 0;"
+                                      " for (let i = 0; i < s.length; i++) if (s.charCodeAt(i)) n++; return n / s.length; })()")
         r = results["pass"]
         print(f"frame time at {WIDTH}x{HEIGHT}, Spot {len(rig.edits)} edits x 4 keys (mesh on {100 * cover:.0f} % of the pixels), "
               f"median of {args.rounds} rounds of {args.frames} frames:")
         print(f"  plain toon        {r['plain']:8.1f} ms")
-        print(f"  rig (blend pass)  {r['rig']:8.1f} ms   ratio {r['rig'] / r['plain']:.2f}x (goal <= 3x)")
+        st = stats["pass"]
+        print(f"  rig (blend pass)  {r['rig']:8.1f} ms   ratio {r['rig'] / r['plain']:.2f}x (goal <= 3x); edits culled by cluster: "
+              f"{st['meanEdits']:.1f} of {st['edits']} a triangle on average, {st['draws']} draws")
+        rn = results["nocull"]
+        print(f"  rig, no culling   {rn['rig']:8.1f} ms   ratio {rn['rig'] / rn['plain']:.2f}x (plain {rn['plain']:.1f} ms); "
+              f"culling is {rn['rig'] / r['rig']:.2f}x faster a frame")
+        rf, rfn, sf = results["fitted"], results["fitted-nocull"], stats["fitted"]
+        print(f"  the bundled fitted rig ({sf['edits']} edits): {rf['rig']:.1f} ms, ratio {rf['rig'] / rf['plain']:.2f}x "
+              f"({sf['meanEdits']:.1f} edits a triangle); no culling {rfn['rig']:.1f} ms, ratio {rfn['rig'] / rfn['plain']:.2f}x")
         ri = results["inline"]
         print(f"  rig (blend inline){ri['rig']:8.1f} ms   ratio {ri['rig'] / ri['plain']:.2f}x (plain {ri['plain']:.1f} ms)")
 

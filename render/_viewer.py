@@ -46,6 +46,8 @@ from jaxtyping import Float
 from shadingrig.rigs import KEY_SCALARS, Camera, Mesh, Rig, ShadingRigError, check_output_file, load_mesh, write_text_atomic
 from shadingrig.rigs.internal import FORWARD_AXES, UP_AXES
 
+from ._clusters import mesh_clusters
+
 
 @runtime_checkable
 class ViewerKeyframe(Protocol):
@@ -205,6 +207,7 @@ def viewer_data(rig: Rig, mesh: Mesh, camera: Camera | None = None, job: ViewerJ
         fs = [float(k.frame) for e in rig.edits for k in e.keys if k.frame is not None]
         frames = [min(fs), max(fs)] if fs else [0.0, 1.0]
     cam = camera or (_job_camera(job) if job is not None else default_camera(rig, mesh))
+    clusters = mesh_clusters(mesh.vertices, mesh.faces, mesh.normals)
     if markers:
         light = markers[0]["light"]
     else:
@@ -229,11 +232,14 @@ def viewer_data(rig: Rig, mesh: Mesh, camera: Camera | None = None, job: ViewerJ
         "mesh": {
             "vertices": _b64(mesh.vertices, "<f4"),
             "normals": _b64(mesh.normals, "<f4"),
-            "faces": _b64(mesh.faces, "<u4"),
+            "faces": _b64(np.asarray(mesh.faces)[clusters.order], "<u4"),  # cluster after cluster
             "vertices_count": int(len(mesh.vertices)),
             "faces_count": int(len(mesh.faces)),
             "centre": [float(x) for x in mesh.centre],
             "diagonal": float(mesh.diagonal),
+            # render/_clusters.py: per cluster (first triangle, count) and (centre, radius, normal axis, phi)
+            "clusters": {"count": int(len(clusters.ranges)), "ranges": _b64(clusters.ranges, "<u4"),
+                         "bounds": _b64(clusters.bounds, "<f4")},
         },
     }
 

@@ -6,6 +6,7 @@ tests and benchmark need its page helpers. No module outside ``render`` imports 
 (the import contract in pyproject.toml).
 """
 
+from ._clusters import Clusters as Clusters, mesh_clusters as mesh_clusters
 from ._embree import has_embree as has_embree
 from ._model import as_params as as_params, edit_pushes as edit_pushes, soft_tones as soft_tones
 from ._shade import rig_axes as rig_axes, rig_edit_params as rig_edit_params

@@ -316,6 +316,64 @@ def test_parity_z_up(tmp_path, page):
     assert np.allclose(page.evaluate("shadingrig.state.light"), [0.0, 0.0, 1.0], atol=1e-6)
 
 
+
+def test_clusters_cover_the_mesh_and_bound_it():
+    """render/_clusters.py: every triangle in exactly one cluster, one index range each, the triangles of a
+    cluster near one another, and each cluster's sphere and normal cone hold its vertices and normals."""
+    from shadingrig.render.internal import mesh_clusters
+
+    mesh = load_mesh(example_path("meshes/spot.obj"))
+    cl = mesh_clusters(mesh.vertices, mesh.faces, mesh.normals)
+    assert sorted(cl.order.tolist()) == list(range(len(mesh.faces)))
+    assert cl.ranges[0, 0] == 0 and np.all(cl.ranges[1:, 0] == np.cumsum(cl.ranges[:, 1])[:-1])
+    assert cl.ranges[:, 1].sum() == len(mesh.faces) and 128 <= len(cl.ranges) <= 512
+    faces = np.asarray(mesh.faces)[cl.order]
+    v, n = np.asarray(mesh.vertices), np.asarray(mesh.normals)
+    extents = []
+    for (first, count), b in zip(cl.ranges, cl.bounds):
+        vs = np.unique(faces[first:first + count])
+        assert np.linalg.norm(v[vs] - b[:3], axis=1).max() <= b[3]
+        if b[7] < np.pi:
+            nn = n[vs] / np.linalg.norm(n[vs], axis=1, keepdims=True)
+            assert np.arccos(np.clip(nn @ b[4:7], -1, 1)).max() <= b[7] + 1e-9 and b[7] < np.pi / 2
+        extents.append(b[3])
+    assert np.median(extents) < 0.1 * mesh.diagonal  # small pieces, not stripes across the mesh
+    assert mesh_clusters(v, np.zeros((0, 3), np.int64), n).ranges.shape == (0, 2)
+
+
+def test_culled_edits_change_no_pixel(tmp_path, page):
+    """The page draws cluster by cluster with the edits that can reach each (``cull=0``: every edit
+    everywhere): the same tones at every light and in the one-edit view, and with small, near edits
+    (a fitted rig's) most edits are culled from most of the mesh."""
+    rig, cam = _model_rig("suzanne", 8, 3, seed=15)
+    mesh = load_mesh(rig.mesh_path)
+    near = rig.replace(edits=tuple(e.replace(keys=tuple(k.replace(size=0.05, radius=0.35 * mesh.diagonal) for k in e.keys))
+                                   for e in rig.edits))
+    k = [np.asarray(x.light) for x in rig.edits[0].keys]
+    lights = [k[0], unit(k[0] + k[1] + k[2]), unit(2 * k[2] - k[1])]
+    for label, r in (("broad", rig), ("near", near)):
+        html = write_page(tmp_path, r, mesh, label)
+        got = {}
+        for cull in ("1", "0"):
+            open_view(page, html, camera=cam.to_dict(), ui="0", cull=cull)
+            assert page.evaluate("shadingrig.culling") is (cull == "1")
+            got[cull] = []
+            for L in lights:
+                got[cull].append(tones_at(page, light=L, mode=0))
+                if cull == "1":
+                    stats = page.evaluate("shadingrig.cullStats")
+                    print(label, stats)
+                    assert stats["edits"] == 8 and stats["draws"] > 1
+                    assert stats["meanEdits"] < (0.5 * 8 if label == "near" else 8)
+            got[cull].append(tones_at(page, light=lights[1], mode=2, only=3))
+            if cull == "1":
+                assert page.evaluate("shadingrig.cullStats.meanEdits") <= 1.0  # the one edit at most
+        for a, b in zip(got["1"], got["0"]):
+            assert (a >= 0).sum() > 1000 and np.mean(a == b) >= 0.9999, label
+    ref = render_tones(near, gbuffer(mesh, cam), lights[1], cam)
+    assert agreement(ref, got["1"][1]) >= PARITY
+
+
 # ---------------------------------------------------------------- interaction
 def test_drag_the_light(tmp_path, page):
     """Dragging on the light sphere moves the light to the point under the pointer; the picture follows the rig."""

@@ -26,6 +26,13 @@ out vec4 outColor;
 layout(std140) uniform Edits { vec4 uEdit[7 * UBO_EDITS]; };
 #endif
 
+#ifdef CULL_EDITS
+// the edits that can reach the triangles of this draw (viewer.js, cullDraws): a loop of uniform length, so
+// that software GL, which runs every branch for every pixel, pays only for these
+uniform int uNumActive;
+uniform ivec4 uActive[(CULL_EDITS + 3) / 4];
+#endif
+
 EditF loadEdit(int e) {
 #if defined(INLINE_BLEND)
     return prepare(blendEdit(e), uLight);
@@ -48,10 +55,14 @@ void main() {
     float S = dot(n, uLight);
     float B = 0.0;
     if (uMode != 1) {
+#ifdef CULL_EDITS
+        for (int i = 0; i < uNumActive; ++i) B += editPush(loadEdit(uActive[i >> 2][i & 3]), p, n);
+#else
         for (int e = 0; e < uNumEdits; ++e) {
             if (uMode == 2 && e != uOnly) continue;
             B += editPush(loadEdit(e), p, n);
         }
+#endif
     }
     S += B;
     int tone = S <= uShadowT ? 0 : 1;

@@ -113,7 +113,11 @@
   const uboEdits = floatTargets && D.edits.length > 0 && Q.get("blend") !== "texture" &&
     16 * PARAM_TEXELS * D.edits.length <= gl.getParameter(gl.MAX_UNIFORM_BLOCK_SIZE);
   api.paramsIn = !floatTargets ? "inline" : uboEdits ? "uniform buffer" : "texture";
-  const defines = !floatTargets ? "#define INLINE_BLEND\n" : uboEdits ? `#define UBO_EDITS ${D.edits.length}\n` : "";
+  // culling (render/_clusters.py): the mesh drawn cluster by cluster, each with the edits that can reach it
+  const cullOn = uboEdits && D.mesh.clusters && D.mesh.clusters.count > 0 && Q.get("cull") !== "0";
+  api.culling = cullOn;
+  const defines = !floatTargets ? "#define INLINE_BLEND\n" : uboEdits ?
+    `#define UBO_EDITS ${D.edits.length}\n` + (cullOn ? `#define CULL_EDITS ${D.edits.length}\n` : "") : "";
   const shade = program(V + src("sr-shade-vert"),
     V + defines + src("sr-model") + (floatTargets ? "" : src("sr-blend")) + src("sr-shade-frag"));
   // the depth pass: the mesh's depth first, so that the shading pass shades each pixel once (no overdraw)
@@ -256,6 +260,76 @@
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
   }
 
+  // ---------------------------------------------------------------- culling edits, cluster by cluster
+  // Per frame, the blend pass's output (EditF, 7 texels an edit) is read back and each cluster keeps the edits
+  // whose push can be non-zero on it: a bound that says "no" only where MODEL.md's push is exactly 0 (beyond
+  // the falloff radius, normal weight <= 0, outside the warp's hemisphere mask) or below PUSH_EPS (the shape's
+  // tail). Neighbouring clusters with the same edits are one draw. docs/viewer.md gives the bounds.
+  const clRanges = cullOn ? new Uint32Array(b64bytes(D.mesh.clusters.ranges).buffer) : null;
+  const clBounds = cullOn ? new Float32Array(b64bytes(D.mesh.clusters.bounds).buffer) : null;
+  const paramsCPU = cullOn ? new Float32Array(4 * PARAM_TEXELS * nE) : null;
+  const activeArg = cullOn ? new Int32Array(4 * Math.ceil(D.edits.length / 4)) : null;
+  const K_W = 10.0, HALF_PI = Math.PI / 2, EDGE = 1e-4, PUSH_EPS = 1e-6;
+  const angle = (ax, ay, az, bx, by, bz) => Math.acos(Math.max(-1, Math.min(1, ax * bx + ay * by + az * bz)));
+  // whether edit e (EditF at P[28e ..]) can push anywhere on cluster c (bounds B[8c ..]: centre, radius, axis, phi)
+  function reaches(P, e, B, c) {
+    const o = 4 * PARAM_TEXELS * e, b = 8 * c;
+    const G = P[o + 3];
+    if (G === 0) return false;
+    const R = B[b + 3], vx = P[o] - B[b], vy = P[o + 1] - B[b + 1], vz = P[o + 2] - B[b + 2];
+    const dist = Math.hypot(vx, vy, vz);
+    if (!(dist > R)) return true;  // the locator inside the cluster's sphere (or NaN)
+    if (dist - R >= P[o + 24]) return false;  // 7. beyond rho: omega = 0
+    const dx = vx / dist, dy = vy / dist, dz = vz / dist;  // the direction to the locator from the centre
+    const beta = Math.asin(Math.min(1, R / dist)) + EDGE;  // ... and from every point of the sphere within beta
+    // 8. normal weight: gamma <= 0 where (1 - k_n) n.d + k_n s.d <= 0 (s the unit direction from the pivot)
+    const kn = P[o + 19], sx = B[b] - P[o + 16], sy = B[b + 1] - P[o + 17], sz = B[b + 2] - P[o + 18];
+    const sl = Math.hypot(sx, sy, sz);
+    if (sl > R) {
+      const phi = B[b + 7];
+      const nd = phi < Math.PI ? Math.cos(Math.max(0, angle(B[b + 4], B[b + 5], B[b + 6], dx, dy, dz) - phi - EDGE - beta)) : 1;
+      const sd = Math.cos(Math.max(0, angle(sx / sl, sy / sl, sz / sl, dx, dy, dz) - Math.asin(R / sl) - EDGE - beta));
+      if ((1 - kn) * nd + kn * sd < -1e-6) return false;
+    }
+    // 2.-6. lit-sphere coordinates: q of the centre's direction, and a disc of radius delta around it holds
+    // every point's (the projection stretches angles by at most theta / sin theta)
+    const ex = dx * P[o + 8] + dy * P[o + 9] + dz * P[o + 10];
+    const ey = dx * P[o + 12] + dy * P[o + 13] + dz * P[o + 14];
+    const ez = dx * P[o + 4] + dy * P[o + 5] + dz * P[o + 6];
+    const r = Math.hypot(ex, ey), th = Math.atan2(r, ez), thMax = th + beta;
+    if (thMax >= 0.95 * Math.PI) return true;
+    const ips = P[o + 7], k = r > 1e-12 ? th / r : 1;
+    const qx = k * ex * ips, qy = k * ey * ips, cr = P[o + 11], sr = P[o + 15];
+    const q1 = cr * qx - sr * qy, q2 = sr * qx + cr * qy;
+    const delta = beta * (thMax > 1e-6 ? thMax / Math.sin(thMax) : 1) * ips;
+    const bu = P[o + 20], be = P[o + 21], wn = Math.hypot(bu, be);
+    if (K_W * (Math.abs(bu * q1 + be * q2) - wn * delta) >= HALF_PI * (1 + 1e-4)) return false;  // 5. the mask
+    // 6. shape: the warp turns about w, so |warped q| >= |q - w| - |w|; E = lam u^2 + |v|^(2 - s) / lam is at
+    // least min(lam rr^2, rr^(2 - s) / lam) on the circle |(u, v)| = rr (concave in v^2 for s >= 0)
+    const rr = Math.max(0, Math.hypot(q1 - bu, q2 - be) - delta - wn), lam = P[o + 22], a = 2 * P[o + 23];
+    const E = a <= 2 ? Math.min(lam * rr * rr, Math.pow(rr, a) / lam) : Math.min(lam * rr * rr / 2, Math.pow(rr / Math.SQRT2, a) / lam);
+    return Math.abs(G) * Math.exp(-E) >= PUSH_EPS;
+  }
+  // the draws of the shading pass: [first triangle, count, edits], neighbouring clusters with the same edits merged
+  function cullDraws() {
+    gl.bindFramebuffer(gl.FRAMEBUFFER, paramFbo);
+    gl.readPixels(0, 0, PARAM_TEXELS, nE, gl.RGBA, gl.FLOAT, paramsCPU);
+    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    const draws = [], C = D.mesh.clusters.count;
+    let key = null, weighted = 0;
+    for (let c = 0; c < C; c++) {
+      const list = [];
+      for (let e = 0; e < D.edits.length; e++) if ((S.mode !== 2 || e === S.only) && reaches(paramsCPU, e, clBounds, c)) list.push(e);
+      const first = clRanges[2 * c], count = clRanges[2 * c + 1], k = list.join(",");
+      weighted += list.length * count;
+      if (k === key) draws[draws.length - 1][1] += count;
+      else draws.push([first, count, list]);
+      key = k;
+    }
+    api.cullStats = { draws: draws.length, clusters: C, meanEdits: weighted / Math.max(1, D.mesh.faces_count), edits: D.edits.length };
+    return draws;
+  }
+
   let depthPass = Q.get("depthpass") !== "0";
   api.setDepthPass = (on) => { depthPass = !!on; };
   function draw(output) {
@@ -304,7 +378,18 @@
     gl.uniform1f(u.uShadeI, t.shade_intensity);
     gl.uniform1f(u.uHiI, t.highlight_intensity);
     gl.uniform3fv(u.uOutlineColor, t.outline_color);
-    gl.drawElements(gl.TRIANGLES, nIndex, gl.UNSIGNED_INT, 0);
+    if (cullOn && S.mode !== 1 && D.edits.length) {
+      for (const [first, count, list] of cullDraws()) {
+        activeArg.fill(0);
+        activeArg.set(list);
+        gl.uniform1i(u.uNumActive, list.length);
+        gl.uniform4iv(u["uActive[0]"], activeArg);
+        gl.drawElements(gl.TRIANGLES, 3 * count, gl.UNSIGNED_INT, 12 * first);
+      }
+    } else {
+      if (cullOn) gl.uniform1i(u.uNumActive, 0);
+      gl.drawElements(gl.TRIANGLES, nIndex, gl.UNSIGNED_INT, 0);
+    }
     gl.bindVertexArray(null);
     gl.depthMask(true);
   }
