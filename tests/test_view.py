@@ -267,6 +267,7 @@ def test_parity_where_the_blend_goes(tmp_path, page, blend, where):
     html = write_page(tmp_path, rig, mesh)
     open_view(page, html, camera=cam.to_dict(), ui="0", blend=blend)
     assert page.evaluate("shadingrig.paramsIn") == where
+    assert page.evaluate("shadingrig.culling") is (blend != "inline")  # culling reads the blend pass back
     k = [np.asarray(x.light) for x in rig.edits[0].keys]
     check_parity(page, rig, mesh, cam, [(unit(k[0] + k[1] + k[2]), None), (k[1], None)], f"blend {blend}")
 

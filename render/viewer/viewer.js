@@ -114,10 +114,14 @@
     16 * PARAM_TEXELS * D.edits.length <= gl.getParameter(gl.MAX_UNIFORM_BLOCK_SIZE);
   api.paramsIn = !floatTargets ? "inline" : uboEdits ? "uniform buffer" : "texture";
   // culling (render/_clusters.py): the mesh drawn cluster by cluster, each with the edits that can reach it
-  const cullOn = uboEdits && D.mesh.clusters && D.mesh.clusters.count > 0 && Q.get("cull") !== "0";
+  // (where the blend pass runs, so that its output can be read back; the edit list is a uniform array of
+  // ivec4s, up to MAX_CULLED edits, well inside WebGL2's 224 fragment uniform vectors beside the rest)
+  const MAX_CULLED = 512;
+  const cullOn = floatTargets && D.edits.length > 0 && D.edits.length <= MAX_CULLED && D.mesh.clusters &&
+    D.mesh.clusters.count > 0 && Q.get("cull") !== "0";
   api.culling = cullOn;
-  const defines = !floatTargets ? "#define INLINE_BLEND\n" : uboEdits ?
-    `#define UBO_EDITS ${D.edits.length}\n` + (cullOn ? `#define CULL_EDITS ${D.edits.length}\n` : "") : "";
+  const defines = (!floatTargets ? "#define INLINE_BLEND\n" : uboEdits ? `#define UBO_EDITS ${D.edits.length}\n` : "") +
+    (cullOn ? `#define CULL_EDITS ${D.edits.length}\n` : "");
   const shade = program(V + src("sr-shade-vert"),
     V + defines + src("sr-model") + (floatTargets ? "" : src("sr-blend")) + src("sr-shade-frag"));
   // the depth pass: the mesh's depth first, so that the shading pass shades each pixel once (no overdraw)
