@@ -1,10 +1,11 @@
 """Triangle clusters of a mesh, for the viewer's per-frame culling of edits.
 
 The viewer shades every pixel with every edit unless told which edits can
-reach it: software GL (and GPUs, within a warp) pays for a branch that no
-pixel takes. So the page draws the mesh cluster by cluster, each with the
-list of edits whose push can be non-zero on it, found in JavaScript once a
-frame from the bounds written here (``viewer.js``, ``cullEdits``).
+reach it: software GL (SwiftShader) pays for a branch that no pixel takes,
+and a GPU for one that a few pixels of a warp take. So the page draws the
+mesh cluster by cluster, each with the list of edits whose push can be
+non-zero on it, found in JavaScript once a frame from the bounds written
+here (``viewer.js``: ``reaches``, ``cullDraws``).
 
 Clusters are the leaves of a median split (k-d tree) of the triangles'
 centroids, each split across the widest extent, until a leaf holds at most

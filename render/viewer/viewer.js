@@ -315,10 +315,15 @@
     return Math.abs(G) * Math.exp(-E) >= PUSH_EPS;
   }
   // the draws of the shading pass: [first triangle, count, edits], neighbouring clusters with the same edits merged
-  function cullDraws() {
+  // the blend pass's output, the first `texels` texels of every edit's row, into `px` (4 floats a texel)
+  function readParams(texels, px) {
     gl.bindFramebuffer(gl.FRAMEBUFFER, paramFbo);
-    gl.readPixels(0, 0, PARAM_TEXELS, nE, gl.RGBA, gl.FLOAT, paramsCPU);
+    gl.readPixels(0, 0, texels, nE, gl.RGBA, gl.FLOAT, px);
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    return px;
+  }
+  function cullDraws() {
+    readParams(PARAM_TEXELS, paramsCPU);
     const draws = [], C = D.mesh.clusters.count;
     let key = null, weighted = 0;
     for (let c = 0; c < C; c++) {
@@ -401,10 +406,7 @@
   // the blended locators, read back from the blend pass (rig space)
   function locators() {
     if (!floatTargets || D.edits.length === 0) return [];
-    gl.bindFramebuffer(gl.FRAMEBUFFER, paramFbo);
-    const px = new Float32Array(4 * nE);
-    gl.readPixels(0, 0, 1, nE, gl.RGBA, gl.FLOAT, px);  // texel 0 of each edit: [pe, G]
-    gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+    const px = readParams(1, new Float32Array(4 * nE));  // texel 0 of each edit: [pe, G]
     return D.edits.map((e, i) => ({ name: e.name, position: [px[4 * i], px[4 * i + 1], px[4 * i + 2]], gain: px[4 * i + 3] }));
   }
   api.locators = () => { runBlend(); return locators(); };
