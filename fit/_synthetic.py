@@ -25,7 +25,8 @@ each a ``BetweenCase`` (the ``Case``, its one camera, the path of light and
 - ``suzanne_stroke_case``: one forehead shadow stroke painted at azimuth −60°
   and +60° (issue 9's example).
 
-``held_out_iou`` and ``kept_along`` score a rig on them.
+``held_out_iou`` and ``kept_along`` score a rig on them; ``spoiled`` moves a true rig off a little,
+to start a fit near it.
 """
 
 from __future__ import annotations
@@ -772,6 +773,28 @@ def suzanne_stroke_case(size: int = 128) -> BetweenCase:
                  for i, ((az, _), L) in enumerate(zip(STROKE_LIGHTS, (a, b))))
     case = Case("suzanne_stroke", mesh, keys, toon, None)
     return BetweenCase(case, cam, (a, b), (0.0, 1.0), truth_at, stroke)
+
+
+def spoiled(rig: Rig, degrees: float, size_factor: float, rotation_deg: float, seed: int = 1) -> Rig:
+    """``rig`` moved off a little, alike at every key: each edit's locators turned ``degrees`` about one
+    axis through the pivot (random per edit, perpendicular to its first key's locator, which so moves
+    ``degrees``; the other keys' by at most that), its sizes times ``size_factor`` (kept in (0, 1]) and
+    its rotations plus ``rotation_deg``; every distance from the pivot and every other parameter kept.
+
+    A fit started from ``spoiled(case.truth, ...)`` shows how much of the in-between the keys pin down:
+    a rig the keys cannot tell from the truth is as good a fit of them, whatever it plays between them
+    (``benchmarks/between_ceiling.py``; docs/fitter.md, "What limits the look between keys today").
+    """
+    rng = np.random.default_rng(seed)
+    po = np.asarray(rig.pivot, np.float64)
+    edits = []
+    for e in rig.edits:
+        axis = _perpendicular(_unit(np.asarray(e.keys[0].position, np.float64) - po), rng)
+        edits.append(e.replace(keys=tuple(
+            k.replace(position=tuple(float(x) for x in po + _rotate(np.asarray(k.position, np.float64) - po, axis, degrees)),
+                      size=float(np.clip(k.size * size_factor, 1e-3, 1.0)), rotation=float(k.rotation + rotation_deg))
+            for k in e.keys)))
+    return rig.replace(edits=tuple(edits))
 
 
 def held_out_iou(rig: Rig, bc: BetweenCase, ts: Sequence[float] = (0.25, 0.5, 0.75)) -> list[float]:

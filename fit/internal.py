@@ -68,4 +68,4 @@ from ._synthetic import moving_keys_case as moving_keys_case, moving_model_case 
 from ._synthetic import deformed_model_case as deformed_model_case, jaw_open as jaw_open, squash as squash
 from ._synthetic import turning_head as turning_head, write_case_job as write_case_job, write_case_stage as write_case_stage
 from ._run import Notices as Notices, prepare_job as prepare_job, prepare_keys as prepare_keys
-from ._synthetic import score as score, suzanne_stroke_case as suzanne_stroke_case
+from ._synthetic import score as score, spoiled as spoiled, suzanne_stroke_case as suzanne_stroke_case

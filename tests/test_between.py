@@ -25,6 +25,7 @@ from shadingrig.fit._synthetic import (
     moving_drawn_case,
     moving_keys_case,
     moving_model_case,
+    spoiled,
     suzanne_stroke_case,
 )
 from shadingrig.render import gbuffer, render_tones
@@ -92,6 +93,23 @@ def test_key_between_gives_the_keys_at_the_ends():
             assert np.allclose(kb.position, k.position, atol=1e-9)
             for n in ("gain", "size", "rotation", "bend", "bulge", "anisotropy", "sharpness"):
                 assert math.isclose(getattr(kb, n), getattr(k, n), abs_tol=1e-12), n
+
+
+def test_spoiled_moves_every_edit_alike_at_its_keys_and_keeps_the_rest():
+    truth = moving_model_case(0, size=64).case.truth
+    rig = spoiled(truth, 4.0, 1.1, 5.0)
+    po = np.asarray(truth.pivot)
+    assert [e.name for e in rig.edits] == [e.name for e in truth.edits] and rig.toon == truth.toon
+    for e, f in zip(truth.edits, rig.edits):
+        turned = [angle(np.asarray(k.position) - po, np.asarray(q.position) - po) for k, q in zip(e.keys, f.keys)]
+        assert math.isclose(turned[0], 4.0, abs_tol=1e-6) and all(0.5 < a <= 4.0 + 1e-6 for a in turned), turned
+        for k, q in zip(e.keys, f.keys):
+            assert math.isclose(np.linalg.norm(np.asarray(q.position) - po), np.linalg.norm(np.asarray(k.position) - po),
+                                rel_tol=1e-9)
+            assert math.isclose(q.size, k.size * 1.1, rel_tol=1e-12) and math.isclose(q.rotation, k.rotation + 5.0)
+            assert (q.gain, q.bend, q.anisotropy, q.sharpness, q.light) == (k.gain, k.bend, k.anisotropy, k.sharpness, k.light)
+    same = spoiled(truth, 0.0, 1.0, 0.0)
+    assert all(np.allclose(q.position, k.position, atol=1e-12) for e, f in zip(truth.edits, same.edits) for k, q in zip(e.keys, f.keys))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
