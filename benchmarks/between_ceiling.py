@@ -30,7 +30,7 @@ import statistics
 import sys
 import time
 
-from between import HELD_OUT, Scene, key_iou  # benchmarks/ is on sys.path when this runs as a script
+from between import HELD_OUT, MAX_EDITS, Scene, key_iou  # benchmarks/ is on sys.path when this runs as a script
 
 
 def spoil_arg(text: str) -> tuple[float, float, float]:
@@ -55,11 +55,11 @@ def main(argv=None) -> int:
     from shadingrig.fit import FitSettings, fit_rig
     from shadingrig.fit.internal import moving_model_case, spoiled
 
-    settings = FitSettings(max_edits=8)
+    settings = FitSettings(max_edits=MAX_EDITS)
     load = os.getloadavg()[0]
     print(f"between-keys ceiling at {a.size}²: {a.cases} model-made cases, fits from the seeds and from the truth spoiled by "
           + "; ".join(f"{d:g}° / size ×{s:g} / rotation {r:+g}°" for d, s, r in spoils)
-          + f"; max_edits 8; load average at start {load:.1f}\n")
+          + f"; max_edits {MAX_EDITS}; load average at start {load:.1f}\n")
     cols = ["seeds"] + [f"spoil {d:g},{s:g},{r:g}" for d, s, r in spoils]
     print(f"{'case':34s} " + " ".join(f"{c:>30s}" for c in cols))
     print(f"{'':34s} " + " ".join(f"{'keys  t=.25  .50  .75   E    s':>30s}" for _ in cols))
@@ -68,6 +68,7 @@ def main(argv=None) -> int:
         bc = moving_model_case(seed, a.size)
         case = bc.case
         scene = Scene(case, bc.camera)
+        truths = {t: bc.truth_at(t) for t in HELD_OUT}  # one render each, for every column
         row = {"case": case.name, "truth_edits": len(case.truth.edits), "fits": {}}
         cells = []
         for col, spoil in zip(cols, [None] + spoils):
@@ -75,7 +76,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             rig = fit_rig(case.mesh, case.keys, case.toon, settings=settings, init=init).rig
             secs = time.perf_counter() - t0
-            held = [scene.iou(scene.rig_tones(rig, bc.light(t)), bc.truth_at(t)) for t in HELD_OUT]
+            held = [scene.iou(scene.rig_tones(rig, bc.light(t)), truths[t]) for t in HELD_OUT]
             fit = {"keys": key_iou(scene, rig), "held_out": held, "worst": min(held), "edits": len(rig.edits), "seconds": secs}
             if init is not None:
                 fit["start_keys"] = key_iou(scene, init)
