@@ -50,6 +50,8 @@ def main(argv=None) -> int:
     ap.add_argument("--spoil", type=spoil_arg, action="append", help="DEG,SIZE,ROT (repeatable; default 4,1.1,5)")
     ap.add_argument("--json", help="write the rows here too")
     a = ap.parse_args(argv)
+    if a.cases < 1 or a.size < 16:
+        ap.error(f"--cases must be ≥ 1 and --size ≥ 16 (pixels a side), not {a.cases} and {a.size}")
     spoils = a.spoil or [(4.0, 1.1, 5.0)]
 
     from shadingrig.fit import FitSettings, fit_rig
