@@ -425,15 +425,21 @@ def test_drag_the_light(tmp_path, page):
     page.mouse.click(box["x"] + sx, box["y"] + sy)
     page.wait_for_timeout(100)
     assert np.allclose(page.evaluate("shadingrig.state.light"), unit(key["light"]), atol=1e-9)
-    # play: the light moves along the great circle from the first key towards the next
+    # play: the light moves along the great circle from the first key towards the next, key after key
     marks = [unit(m["light"]) for m in page.evaluate("shadingrig.data.keyLights")]
+    page.evaluate("shadingrig.goToKey(shadingrig.data.keyLights[0].name)")
     page.locator("#sr-play").click()
-    page.wait_for_timeout(600)
+    # until a frame has played the light off the first key (a fixed wait is too short when SwiftShader is slow)
+    page.wait_for_function("""() => { const a = shadingrig.state.light, b = shadingrig.data.keyLights[0].light;
+        const c = (a[0] * b[0] + a[1] * b[1] + a[2] * b[2]) / (Math.hypot(...a) * Math.hypot(...b));
+        return Math.acos(Math.min(1, c)) > 0.01; }""", timeout=60_000)
     page.locator("#sr-play").click()
     Lp = unit(page.evaluate("shadingrig.state.light"))
     ang = lambda a, b: np.arccos(np.clip(a @ b, -1, 1))  # noqa: E731
     assert not page.evaluate("shadingrig.state.playing")
-    assert ang(Lp, marks[0]) > 1e-3 and abs(ang(Lp, marks[0]) + ang(Lp, marks[1]) - ang(marks[0], marks[1])) < 1e-5
+    segments = [(marks[i], marks[(i + 1) % len(marks)]) for i in range(len(marks))]  # a slow frame may pass a key
+    assert min(ang(Lp, m) for m in marks) > 1e-3, Lp
+    assert any(abs(ang(Lp, a) + ang(Lp, b) - ang(a, b)) < 1e-5 for a, b in segments), (Lp, marks)
     page.evaluate("shadingrig.goToKey(shadingrig.data.keyLights[1].name)")
     page.locator("#sr-influence").check()  # the influence tint changes colours, not tones
     assert page.evaluate("shadingrig.state.influence") is True
