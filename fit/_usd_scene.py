@@ -90,7 +90,8 @@ class UsdFrame:
       ``projection`` (``"perspective"`` with ``fov``, the vertical field of view in degrees,
       ``2 atan(verticalAperture / (2 focalLength))``; ``"orthographic"`` with ``ortho_height``,
       ``verticalAperture`` in tenths of a scene unit, so ``verticalAperture / 10`` world units),
-      ``width`` and ``height`` (pixels, as given). Aperture offsets (lens shift) are not represented.
+      ``width`` and ``height`` (pixels, as given). A camera with aperture offsets (lens shift) is refused:
+      shadingrig's cameras have none, and reading it without them would misplace every pixel.
     - ``light``: where a light prim was given, the ``(3,)`` unit direction TOWARDS a
       ``UsdLux.DistantLight`` in world space: it shines along its −Z, so this is its +Z axis in world.
 
@@ -579,6 +580,13 @@ def _read_camera(stage: Any, shown: str, path: str, t: float, xf: _XformAt, widt
         "width": width,
         "height": height,
     }
+    shift = (float(cam.horizontalApertureOffset), float(cam.verticalApertureOffset))
+    if any(x != 0.0 for x in shift):  # nan included: refused, not read as no shift
+        raise ShadingRigError(
+            f"{shown}: the camera {path} has a lens shift (horizontalApertureOffset {shift[0]:g}, verticalApertureOffset "
+            f"{shift[1]:g}), which shadingrig's cameras do not have: its pixels would not line up with paintings rendered "
+            "through it; paint from a camera with both offsets 0"
+        )
     aperture = float(cam.verticalAperture)
     if cam.projection == Gf.Camera.Orthographic:
         if not (math.isfinite(aperture) and aperture > 0):

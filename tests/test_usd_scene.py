@@ -339,6 +339,19 @@ def test_camera_in_world_space(tmp_path, suzanne):
     Camera.from_dict(ortho)
 
 
+@pytest.mark.parametrize("offset", ["horizontalApertureOffset", "verticalApertureOffset"])
+def test_a_camera_with_lens_shift_is_refused_naming_it(tmp_path, suzanne, offset):
+    """shadingrig's cameras have no lens shift: a shifted camera's pixels would not be the paintings' pixels."""
+    path = camera_light_stage(tmp_path / "shift.usda", suzanne)
+    stage = Usd.Stage.Open(str(path))
+    stage.GetPrimAtPath("/CamRig/Cam").GetAttribute(offset).Set(1.5)
+    stage.GetRootLayer().Save()
+    with pytest.raises(ShadingRigError) as e:
+        read_usd_frame(path, "/Char/Head/Mesh", "/Char/Head", 2.0, camera_prim="/CamRig/Cam")
+    one_line(e, "shift.usda", "/CamRig/Cam", "lens shift", offset, "1.5", "offsets 0")
+    assert read_usd_frame(path, "/Char/Head/Mesh", "/Char/Head", 2.0, camera_prim="/Ortho").camera  # the other camera reads
+
+
 def test_distant_light_direction_towards_the_light(tmp_path, suzanne):
     path = camera_light_stage(tmp_path / "sun.usda", suzanne)
     frame = read_usd_frame(path, "/Char/Head/Mesh", "/Char/Head", 2.0, light_prim="/Lights/Sun")
