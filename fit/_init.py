@@ -19,7 +19,9 @@ shading) and re-seeds later ones (disagreement with the current fit):
      the 90th percentile of ``|q|`` gives the size,
      ``σ = q₉₀ √λ / (0.8 π)``;
    - gain: the sign of the region (+ needs light) times the field's distance
-     to the threshold over the region (90th percentile) plus 0.25, in [0.3, 3.5].
+     to the threshold over the region (90th percentile) plus 0.25, in [0.3, 3.5];
+   - sharpness ``SEED_SHARPNESS`` (0.2, a little pointed), where the solver can move it; bend, bulge
+     and the rest at the table's defaults.
 
 Across keys (``group_regions``): the regions of every key are matched, so
 that one painted shape seeds one edit carried through the keys where it is
@@ -158,8 +160,9 @@ def seed_edit(region: Region, pivot: np.ndarray, diagonal: float, up: str) -> di
     gap = region.threshold - region.field if region.sign > 0 else region.field - region.threshold
     gain = region.sign * float(np.clip(np.percentile(gap, 90) + 0.25, 0.3, 3.5))
     seeded = {"position": pe, "gain": gain, "size": size, "rotation": rotation,
-              "anisotropy": float(np.clip(1.0 - lam, 0.0, 0.9)), "radius": float(diagonal)}
-    # in the table's order; what the region does not measure (bend, bulge, sharpness, k_n) starts at its default
+              "anisotropy": float(np.clip(1.0 - lam, 0.0, 0.9)), "radius": float(diagonal),
+              "sharpness": SEED_SHARPNESS}
+    # in the table's order; what the region does not measure (bend, bulge, k_n) starts at its default
     return {n: seeded[n] if n in seeded else KEY_DEFAULTS[n] for n in KEY_PARAMS}
 
 
@@ -180,6 +183,13 @@ def seed_edits(
     return [seed_edit(r, np.asarray(pivot, np.float64), diagonal, up) for r in regs]
 
 
+SEED_SHARPNESS = 0.2
+"""A seed's sharpness: inside its range, not at the table's default 0 (round), where the solver could not move it.
+
+The solver packs sharpness by a logistic (``fit._params``), so 0 itself has no raw number: a seed at 0 was clipped
+to σ⁻¹(1e-6) and its slope, σ' ≈ 1e-6, kept every fitted edit at 0 (every rig of ``benchmarks/between.py``, 21
+December 2026). From 0.2 (slope 0.16; a shape a little pointed, ``|v|^1.8``) the fit moves it to 0.01–0.62.
+"""
 MATCH_ANGLE_DEG = 35.0
 """Regions of two keys whose centroids are within this angle from the pivot (and of one sign) are one shape."""
 FADE_GAIN = 0.05

@@ -91,6 +91,24 @@ def two_key_solver():
     return rs, fixed, raw
 
 
+def test_every_free_parameter_of_a_seed_starts_where_the_solver_can_move_it(two_key_solver):
+    """A seed at a range's end is frozen: the packing's slope d value / d raw vanishes there (sharpness once
+    sat at 0 in every fitted rig). Every seeded value's slope is at least 2 % of its range per raw unit."""
+    from shadingrig.fit._params import from_raw, to_raw
+    from shadingrig.rigs import PARAMETERS
+
+    rs = two_key_solver[0]
+    seeds = rs.seeds(rs.no_edits(), 2).values
+    ranges = {p.name: p.high - p.low for p in PARAMETERS}
+    for name in ("gain", "size", "anisotropy", "sharpness", "bend", "bulge"):
+        if name not in rs.free:
+            continue
+        for value in np.asarray(getattr(seeds, name), np.float64).ravel():
+            raw = jnp.asarray(to_raw(name, np.asarray([value]), rs.scale), jnp.result_type(float))
+            slope = float(jax.grad(lambda r: jnp.sum(from_raw(name, r, rs.scale)))(raw)[0])
+            assert abs(slope) >= 0.02 * ranges[name], (name, value, slope)
+
+
 @pytest.mark.slow  # ~2 min of a worker: in CI (CI=true), out of the default run kept under 15 min
 def test_a_key_block_s_jacobian_formed_edit_by_edit_is_autodiff_s(two_key_solver):
     rs, fixed, raw = two_key_solver
