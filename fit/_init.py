@@ -20,7 +20,7 @@ shading) and re-seeds later ones (disagreement with the current fit):
      ``σ = q₉₀ √λ / (0.8 π)``;
    - gain: the sign of the region (+ needs light) times the field's distance
      to the threshold over the region (90th percentile) plus 0.25, in [0.3, 3.5];
-   - sharpness ``SEED_SHARPNESS`` (0.2, a little pointed), where the solver can move it; bend, bulge
+   - sharpness ``SEED_SHARPNESS`` (0.05, all but round), where the solver can move it; bend, bulge
      and the rest at the table's defaults.
 
 Across keys (``group_regions``): the regions of every key are matched, so
@@ -183,12 +183,14 @@ def seed_edits(
     return [seed_edit(r, np.asarray(pivot, np.float64), diagonal, up) for r in regs]
 
 
-SEED_SHARPNESS = 0.2
+SEED_SHARPNESS = 0.05
 """A seed's sharpness: inside its range, not at the table's default 0 (round), where the solver could not move it.
 
 The solver packs sharpness by a logistic (``fit._params``), so 0 itself has no raw number: a seed at 0 was clipped
 to σ⁻¹(1e-6) and its slope, σ' ≈ 1e-6, kept every fitted edit at 0 (every rig of ``benchmarks/between.py``, 21
-December 2026). From 0.2 (slope 0.16; a shape a little pointed, ``|v|^1.8``) the fit moves it to 0.01–0.62.
+December 2026). From 0.05 (slope 0.05; all but round, ``|v|^1.95``) the fit moves it. 0.2 was tried first
+(slope 0.16): the Suzanne stroke kept 78 % along the sweep, but drawn shapes lost (held-out median 0.909 →
+0.878, worst 0.830 → 0.754); 0.05 keeps the drawn shapes (0.910 / 0.828) and the stroke keeps 84.6 %.
 """
 MATCH_ANGLE_DEG = 35.0
 """Regions of two keys whose centroids are within this angle from the pivot (and of one sign) are one shape."""
