@@ -130,12 +130,9 @@ def _check_main_batch(out: Path, summary: dict) -> None:
     assert on_disk["counts"] == summary["counts"] == {"ok": 3, "low_iou": 0, "failed": 1, "skipped": 0}
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def local_batch(jobs, tmp_path_factory):
-    """The main manifest run by the command line on the local pool with 2 workers (not a TTY).
-
-    Session-scoped: a worker that runs other modules' tests between this file's would otherwise tear a
-    module fixture down and run the whole batch again (two minutes on 2 cores)."""
+    """The main manifest run by the command line on the local pool with 2 workers (not a TTY)."""
     folder = tmp_path_factory.mktemp("local")
     manifest = _setup_manifest(jobs, folder, MAIN)
     out = folder / "out"
