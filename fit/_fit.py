@@ -34,6 +34,7 @@ from shadingrig.rigs import Mesh, Rig, ShadingRigError, Toon
 from shadingrig.rigs.internal import blend_plan
 
 from ._assemble import build_rig, unwrap_rotations
+from ._params import movable
 from ._problem import FitOutcome, FitSettings, KeyRecord, KeySpec, Painting, Progress
 from ._pyramid import LockedEdits, level_factors
 from ._solve import Stage, enable_compilation_cache, firm_without_pyramid
@@ -135,7 +136,9 @@ def _first_edits(solver: RigSolver, init: Rig | None, budget: int, taken: Sequen
     values = from_rig(init.replace(edits=free_init), solver.lights)  # type: ignore[union-attr]
     # an edit's anchor: the mean direction of its locators over the keys, so every key's tangent numbers are small
     anchors = np.asarray([_direction(np.mean(values.position[:, i], axis=0), solver.pivot) for i in range(values.count)])
-    return EditSet(values.replace(gain=_one_sign_per_edit(values.gain)), anchors.reshape(-1, 3), tuple(e.name for e in free_init))
+    # an artist's sharpness or anisotropy of 0 (the table's default) would start where the solve cannot move it
+    values = movable(values.replace(gain=_one_sign_per_edit(values.gain)), solver.free)
+    return EditSet(values, anchors.reshape(-1, 3), tuple(e.name for e in free_init))
 
 
 def _one_sign_per_edit(gain: Float[np.ndarray, "K E"]) -> Float[np.ndarray, "K E"]:

@@ -134,6 +134,36 @@ def position_to_raw(p: Float[np.ndarray, "*E 3"], anchor: Float[np.ndarray, "*E 
     return np.stack([a, b, raw_h], axis=-1)
 
 
+MOVABLE = 0.021
+"""How far inside its range a free shape parameter starts at least, as a fraction of the range (``movable``)."""
+_MOVABLE_LOGISTIC = ("anisotropy", "sharpness", "normal_smoothing")
+_MOVABLE_TANH = ("bend", "bulge")
+
+
+def movable(values: EditValues, free: Sequence[str]) -> EditValues:
+    """``values`` with every free shape parameter moved off its range's ends, so that the solve can move it.
+
+    A logistic packing ``v = lo + R σ(raw)`` has slope ``R σ (1 − σ)``: at a range's end (an artist's
+    sharpness 0 or anisotropy 0, the table's defaults) there is no raw number, the value is clipped to
+    ``σ = 1e-6``, and its slope of 1e-6 keeps it there whatever the paintings ask. Anisotropy, sharpness and
+    ``normal_smoothing`` are brought into ``[lo + f R, hi − f R]``, ``f = MOVABLE``, where the slope is
+    ``f (1 − f) R`` (2.06 % of the range; sharpness 0 → 0.021, a change no pixel shows); bend and bulge
+    (``tanh``, range 2, slope ``1 − v²``) into ``|v| ≤ 1 − 2f`` (slope 4.1 %). Values inside those bounds are
+    kept. Gain and size keep their own clips (``to_raw``): a faint gain, a small size are starts the fitter
+    itself chooses (``fit._init.FADE_GAIN``, ``SIZE_MIN``).
+    """
+    f = MOVABLE
+    out = {}
+    for name in free:
+        v = np.asarray(getattr(values, name), np.float64)
+        if name in _MOVABLE_LOGISTIC:
+            lo, hi = PARAMETER[name].low, PARAMETER[name].high
+            out[name] = np.clip(v, lo + f * (hi - lo), hi - f * (hi - lo))
+        elif name in _MOVABLE_TANH:
+            out[name] = np.clip(v, -(1.0 - 2.0 * f), 1.0 - 2.0 * f)
+    return values.replace(**out) if out else values
+
+
 def _logit(x):
     # a value at its range's end (a seed's 0 sharpness, an init rig's size 1) has no finite raw number: clip in
     x = np.clip(x, _EPS, 1.0 - _EPS)

@@ -28,7 +28,7 @@ from jaxtyping import Float
 from shadingrig.rigs import HIGHLIGHT, LIT, SHADOW, Mesh, ShadingRigError, Toon, band_tones
 
 from ._init import View, group_regions, regions, seed_group
-from ._params import Scale, anchor_frames, check_free, pack, unpack
+from ._params import Scale, anchor_frames, check_free, movable, pack, unpack
 from ._problem import FitSettings, KeySpec, Progress
 from ._pyramid import (MID_WEIGHT, Level, LockedEdits, Mid, bucket, group_of, in_between, key_data, key_levels, locked_field,
                        stack_groups)
@@ -265,7 +265,7 @@ class RigSolver:
             per_key.append(regions(self.views(k, fields[k]), self.tau_s, self.tau_h, min_px))
         groups = group_regions(per_key, self.lights, self.pivot)[:max_new]
         seeded = [seed_group(g, self.lights, self.pivot, self.mesh.diagonal, self.up) for g in groups]
-        values = from_seeds([rows for rows, _ in seeded], self.n_keys)
+        values = movable(from_seeds([rows for rows, _ in seeded], self.n_keys), self.free)
         anchors = np.asarray([anchor for _, anchor in seeded], np.float64).reshape(-1, 3)
         return EditSet(values, anchors, tuple(new_names(tuple(taken) + edits.names, len(seeded))))
 

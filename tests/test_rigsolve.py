@@ -91,22 +91,55 @@ def two_key_solver():
     return rs, fixed, raw
 
 
-def test_every_free_parameter_of_a_seed_starts_where_the_solver_can_move_it(two_key_solver):
-    """A seed at a range's end is frozen: the packing's slope d value / d raw vanishes there (sharpness once
-    sat at 0 in every fitted rig). Every seeded value's slope is at least 2 % of its range per raw unit."""
+def frozen_starts(rs, values) -> list[tuple[str, float, float]]:
+    """The free bounded values whose packing slope (d value / d raw) is under 2 % of the parameter's range."""
     from shadingrig.fit._params import from_raw, to_raw
     from shadingrig.rigs import PARAMETERS
 
-    rs = two_key_solver[0]
-    seeds = rs.seeds(rs.no_edits(), 2).values
     ranges = {p.name: p.high - p.low for p in PARAMETERS}
-    for name in ("gain", "size", "anisotropy", "sharpness", "bend", "bulge"):
+    out = []
+    for name in ("gain", "size", "anisotropy", "sharpness", "bend", "bulge", "normal_smoothing"):
         if name not in rs.free:
             continue
-        for value in np.asarray(getattr(seeds, name), np.float64).ravel():
+        for value in np.asarray(getattr(values, name), np.float64).ravel():
             raw = jnp.asarray(to_raw(name, np.asarray([value]), rs.scale), jnp.result_type(float))
             slope = float(jax.grad(lambda r: jnp.sum(from_raw(name, r, rs.scale)))(raw)[0])
-            assert abs(slope) >= 0.02 * ranges[name], (name, value, slope)
+            if abs(slope) < 0.02 * ranges[name]:
+                out.append((name, float(value), slope))
+    return out
+
+
+def test_every_free_parameter_of_a_seed_starts_where_the_solver_can_move_it(two_key_solver):
+    """A seed at a range's end is frozen: the packing's slope d value / d raw vanishes there (sharpness once
+    sat at 0 in every fitted rig). Every seeded value's slope is at least 2 % of its range per raw unit."""
+    rs = two_key_solver[0]
+    assert frozen_starts(rs, rs.seeds(rs.no_edits(), 2).values) == []
+
+
+def test_an_init_rig_s_free_edits_at_their_ranges_ends_start_where_the_solver_can_move_them(two_key_solver):
+    """An artist's rig keeps the table's defaults (sharpness 0, anisotropy 0) or a range's end (bend 1): refitted
+    from it, those values start just inside their ranges (``fit._params.movable``), or no solve could move them;
+    values inside the ranges start as given."""
+    from shadingrig.fit import FitSettings
+    from shadingrig.fit._fit import _first_edits
+    from shadingrig.fit._params import movable
+
+    case = model_case(1, size=64, edits=2, keys=2)
+    free = ("position", "gain", "size", "anisotropy", "sharpness", "bend", "bulge", "normal_smoothing")
+    rs = RigSolver(case.mesh, case.keys, case.toon, settings=FitSettings(free=free))
+    at_ends = {"sharpness": 0.0, "anisotropy": 0.0, "bend": 1.0, "bulge": -1.0, "normal_smoothing": 1.0}
+    ends = case.truth.replace(edits=tuple(e.replace(keys=tuple(k.replace(**at_ends) for k in e.keys))
+                                          for e in case.truth.edits))
+    given = from_rig(ends, rs.lights)
+    assert len(frozen_starts(rs, given)) == len(at_ends) * given.gain.size  # the check sees the trap
+    start = _first_edits(rs, ends, 8, ()).values
+    assert frozen_starts(rs, start) == []
+    for name, end in at_ends.items():  # moved in, by little
+        assert np.all(np.abs(getattr(start, name) - end) <= 0.042 + 1e-12), (name, getattr(start, name))
+    inside = from_rig(case.truth, rs.lights)
+    kept = movable(inside, rs.free)
+    for name in KEY_PARAMS:
+        assert np.array_equal(getattr(kept, name), getattr(inside, name)), name
 
 
 @pytest.mark.slow  # ~2 min of a worker: in CI (CI=true), out of the default run kept under 15 min
