@@ -38,8 +38,11 @@ from ._solve import Stage, StageResult, block_hard_field, hard_field, run_stage
 from ._sweep import neighbour_pairs
 from ._values import EditSet, EditValues, edit_params, from_edit_params, from_seeds, new_names, no_edits, stack_keys
 
-WORKING_SET_MIN = 4096
-"""Full-size stages on more pixels than this (at the largest key) solve on a working set (``RigSolver.working_set``)."""
+WORKING_SET_MIN = 2048
+"""Full-size stages on more pixels than this (at the key) solve on a working set (``RigSolver.working_set``).
+
+2048, not 4096 as first chosen: a 128² painting of a bundled mesh has ~2700 mesh pixels, and its full-size
+stages on a quarter of them take half the time for the same fits (docs/fitter.md, "The working set")."""
 WORKING_SET_STEPS = 25
 """LM steps between two choices of the working set (a stage's steps are split into such rounds)."""
 
