@@ -34,8 +34,8 @@ from shadingrig.rigs import Rig
 HELD_OUT = (0.25, 0.5, 0.75)
 FLOOR_STROKE, SWEEP_FLOOR = 0.60, 0.80
 """Regression floors at what the fitter reaches now, not issue 9's goals (a model-made worst of 0.93 is not met):
-benchmarks/between.py, 2026-12-16, 128²: the worst held-out IoU of moving model-made seeds 0..2 0.827, 0.892,
-0.880 and drawn 0..2 0.831, 0.859, 0.960; the stroke keeps ≥ 0.77 of its pixels. The slow sweep is one test
+benchmarks/between.py, 2026-12-22, 128²: the worst held-out IoU of moving model-made seeds 0..2 0.847, 0.871,
+0.862 and drawn 0..2 0.832, 0.837, 0.967; the stroke keeps ≥ 0.797 of its pixels. The slow sweep is one test
 per case (pytest-xdist spreads them), each held to ``SWEEP_FLOOR``."""
 SWEEP_SEEDS, SWEEP_SIZE = range(3), 128
 
