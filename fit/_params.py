@@ -152,20 +152,19 @@ def movable(values: EditValues, free: Sequence[str]) -> EditValues:
     kept. Gain and size keep their own clips (``to_raw``): a faint gain, a small size are starts the fitter
     itself chooses (``fit._init.FADE_GAIN``, ``SIZE_MIN``).
     """
-    f = MOVABLE
     out = {}
     for name in free:
-        v = np.asarray(getattr(values, name), np.float64)
         if name in _MOVABLE_LOGISTIC:
             lo, hi = PARAMETER[name].low, PARAMETER[name].high
-            out[name] = np.clip(v, lo + f * (hi - lo), hi - f * (hi - lo))
+            out[name] = np.clip(getattr(values, name), lo + MOVABLE * (hi - lo), hi - MOVABLE * (hi - lo))
         elif name in _MOVABLE_TANH:
-            out[name] = np.clip(v, -(1.0 - 2.0 * f), 1.0 - 2.0 * f)
+            out[name] = np.clip(getattr(values, name), -(1.0 - 2.0 * MOVABLE), 1.0 - 2.0 * MOVABLE)
     return values.replace(**out) if out else values
 
 
 def _logit(x):
-    # a value at its range's end (a seed's 0 sharpness, an init rig's size 1) has no finite raw number: clip in
+    # a value at its range's end (an init rig's size 1; shape parameters are moved in first, ``movable``) has
+    # no finite raw number: clip in
     x = np.clip(x, _EPS, 1.0 - _EPS)
     return np.log(x) - np.log1p(-x)
 

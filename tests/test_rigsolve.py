@@ -116,7 +116,7 @@ def test_every_free_parameter_of_a_seed_starts_where_the_solver_can_move_it(two_
     assert frozen_starts(rs, rs.seeds(rs.no_edits(), 2).values) == []
 
 
-def test_an_init_rig_s_free_edits_at_their_ranges_ends_start_where_the_solver_can_move_them(two_key_solver):
+def test_an_init_rig_s_free_edits_at_their_ranges_ends_start_where_the_solver_can_move_them():
     """An artist's rig keeps the table's defaults (sharpness 0, anisotropy 0) or a range's end (bend 1): refitted
     from it, those values start just inside their ranges (``fit._params.movable``), or no solve could move them;
     values inside the ranges start as given."""
