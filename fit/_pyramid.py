@@ -47,11 +47,19 @@ def level_factors(width: int, height: int, n_levels: int = PYRAMID_LEVELS) -> li
     return out
 
 
-def bucket(n: int) -> int:
-    """Pad pixel counts to 2^k or 1.5·2^k (≥ 1024): few shapes, at most 1.5× padding."""
+BUCKET_MIN = 512
+"""The smallest pixel bucket (``bucket``).
+
+512, not 1024 as first chosen: at 128² a key's coarse levels (~620 mesh pixels) and its full-size working
+set (a quarter of ~2500) were padded to 1024 rows, two thirds of them weightless, and a step's cost is its
+rows (docs/fitter.md, "Compiling once")."""
+
+
+def bucket(n: int, floor: int = BUCKET_MIN) -> int:
+    """Pad counts to 2^k or 1.5·2^k (≥ ``floor``): few shapes, at most 1.5× padding (above the floor)."""
     # every distinct pixel count is a new XLA program (10-25 s to compile on 2 cores); these buckets keep a
     # whole fit, and fits of like images, on a handful of shapes at a cost of at most half a bucket of padding
-    b = 1024
+    b = floor
     while True:
         if n <= b:
             return b

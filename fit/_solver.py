@@ -157,9 +157,10 @@ class RigSolver:
                     lvl = mid.levels[li]
                     base = locked_field(self.locked.at(mid.light), lvl, mid.light, self.up)
                     groups.append(key_data(lvl, mid.light, self.up, base, buckets[li], care=MID_WEIGHT))
-                # a power of two of groups, padded with weightless copies: few block shapes to compile
-                while len(groups) & (len(groups) - 1):
-                    groups.append(groups[0]._replace(weight=jnp.zeros_like(groups[0].weight)))
+                # 2^k or 1.5·2^k groups (1, 2, 3, 4, 6, 8, …), padded with weightless copies: few block shapes
+                # to compile, at most a third of a block's rows weightless (a power of two wasted up to half)
+                pad = groups[0]._replace(weight=jnp.zeros_like(groups[0].weight))
+                groups += [pad] * (bucket(len(groups), floor=1) - len(groups))
                 row.append(stack_groups(groups))
             out.append(row)
         return out
@@ -360,7 +361,7 @@ class RigSolver:
         ``None``: use every pixel."""
         if not self.uses_working_set(k):
             return None
-        m = bucket(self.n_full[k] // 4)  # < n: bucket(m) ≤ 1.5 m for m ≥ 1024
+        m = bucket(self.n_full[k] // 4)  # < n: n > 2048, so n // 4 ≥ 512 and bucket(n // 4) ≤ 1.5 n / 4
         out = []
         for g in range(s.shape[0]):
             n = self._group_count(k, g)

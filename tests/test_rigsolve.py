@@ -13,7 +13,7 @@ import pytest
 from shadingrig.examples import example_path
 from shadingrig.fit.internal import model_case
 from shadingrig.fit.internal import (FADE_GAIN, GAIN_MAX, SHELL_MAX, SHELL_MIN, Anneal, EditValues, Region, RigSolver, Scale,
-                                     anchor_frames, build_rig, from_rig, group_regions, make_pushes_sum, make_shell,
+                                     anchor_frames, bucket, build_rig, from_rig, group_regions, make_pushes_sum, make_shell,
                                      neighbours, outer_radius_np, position_to_raw, residual, seed_group, unpack,
                                      unwrap_rotations)
 from shadingrig.render import EditParams, load_mesh
@@ -140,6 +140,27 @@ def test_an_init_rig_s_free_edits_at_their_ranges_ends_start_where_the_solver_ca
     kept = movable(inside, rs.free)
     for name in KEY_PARAMS:
         assert np.array_equal(getattr(kept, name), getattr(inside, name)), name
+
+
+def test_counts_are_padded_to_a_few_buckets_at_most_half_again_above_the_floor():
+    assert [bucket(n, floor=1) for n in range(1, 10)] == [1, 2, 3, 4, 6, 6, 8, 8, 12]
+    assert bucket(1) == bucket(512) == 512 and bucket(513) == 768 and bucket(2485) == 3072
+    for n in range(513, 20_000, 37):
+        b = bucket(n)
+        assert n <= b <= 1.5 * n and bucket(b) == b
+
+
+def test_a_key_block_holds_its_own_pixels_and_one_group_per_neighbour_padded_with_weightless_groups():
+    case = model_case(2, size=48, edits=1, keys=3)
+    rs = RigSolver(case.mesh, case.keys, case.toon)
+    assert [len(m) for m in rs.mids] == [2, 2, 2]  # three keys: each has the other two as neighbours
+    for level in rs.blocks:
+        for k, block in enumerate(level):
+            real = 1 + len(rs.mids[k])
+            w = np.asarray(block.weight)
+            # 3 groups stay 3 (a power of two would have solved a fourth, weightless one)
+            assert w.shape[0] == bucket(real, floor=1) == 3
+            assert np.all(w[:real].max(axis=1) > 0) and not np.any(w[real:])
 
 
 @pytest.mark.slow  # ~2 min of a worker: in CI (CI=true), out of the default run kept under 15 min
