@@ -1,8 +1,9 @@
 """The rig between its keys (issue 9): the cases with a known in-between truth, and the floors.
 
-Per case the worst of the held-out lights ``t = 0.25, 0.5, 0.75`` between two
-fitted keys (moving model-made edits, moving drawn shapes) must reach
-``SWEEP_FLOOR``; the Suzanne forehead stroke painted at azimuth ±60° keeps
+Each case is scored by the worst of the held-out lights ``t = 0.25, 0.5, 0.75``
+between its two fitted keys; eight cases of each kind (moving model-made edits,
+moving drawn shapes) have floors on their median and on every case
+(``SWEEP_MEDIAN``, ``CASE_FLOOR``). The Suzanne forehead stroke painted at azimuth ±60° keeps
 ≥ 60 % of its pixels in shadow at every light of a 17-light sweep between the
 keys. These are regression floors below issue 9's goals, which
 ``benchmarks/between.py`` reports. The default run fits the stroke once at
@@ -32,12 +33,18 @@ from shadingrig.render import gbuffer, render_tones
 from shadingrig.rigs import Rig
 
 HELD_OUT = (0.25, 0.5, 0.75)
-FLOOR_STROKE, SWEEP_FLOOR = 0.60, 0.80
-"""Regression floors at what the fitter reaches now, not issue 9's goals (a model-made worst of 0.93 is not met):
-benchmarks/between.py, 2026-12-22, 128²: the worst held-out IoU of moving model-made seeds 0..2 0.847, 0.871,
-0.862 and drawn 0..2 0.832, 0.837, 0.967; the stroke keeps ≥ 0.797 of its pixels. The slow sweep is one test
-per case (pytest-xdist spreads them), each held to ``SWEEP_FLOOR``."""
-SWEEP_SEEDS, SWEEP_SIZE = range(3), 128
+FLOOR_STROKE = 0.60
+SWEEP_MEDIAN = {"model": 0.80, "drawn": 0.85}
+CASE_FLOOR = 0.75
+"""Floors of the held-out sweep (per case the worst of ``HELD_OUT``), over ``SWEEP_SEEDS`` of each kind: the
+median at ``SWEEP_MEDIAN``, every case at ``CASE_FLOOR``. Drawn: issue 9's suite floor (median ≥ 0.85);
+model-made: a regression floor, not the issue's 0.93, which the fitter does not reach (docs/fitter.md, "What
+limits the look between keys today"). benchmarks/between.py, 2026-12-22, 128², seeds 0..7: model-made
+0.849 0.873 0.861 0.904 0.902 0.863 0.844 0.845 (median 0.862), drawn 0.803 0.856 0.967 0.834 0.933 0.981
+0.918 0.894 (median 0.906); the stroke keeps ≥ 0.813 of its pixels. One case moves by ±0.03–0.1 with any
+change of the fitter or the CPU, so a floor on one case is either loose or flaky; the median of eight is
+neither."""
+SWEEP_SEEDS, SWEEP_SIZE = range(8), 128
 
 
 def angle(a, b) -> float:
@@ -176,11 +183,15 @@ def test_suzanne_stroke_keeps_its_pixels_between_the_keys():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind, seed", [(k, s) for k in ("model", "drawn") for s in SWEEP_SEEDS])
-def test_held_out_sweep_case_clears_its_floor(kind, seed):
-    bc = (moving_model_case if kind == "model" else moving_drawn_case)(seed, size=SWEEP_SIZE)
-    ious = held_out_iou(fit(bc), bc, HELD_OUT)
-    assert min(ious) >= SWEEP_FLOOR, f"{bc.name}: held-out IoU {np.round(ious, 3).tolist()}"
+@pytest.mark.parametrize("kind", ["model", "drawn"])
+def test_held_out_sweep_clears_its_floors(kind):
+    make = moving_model_case if kind == "model" else moving_drawn_case
+    worst = {}
+    for seed in SWEEP_SEEDS:
+        bc = make(seed, size=SWEEP_SIZE)
+        worst[bc.name] = round(min(held_out_iou(fit(bc), bc, HELD_OUT)), 3)
+    assert np.median(list(worst.values())) >= SWEEP_MEDIAN[kind], worst
+    assert min(worst.values()) >= CASE_FLOOR, worst
 
 
 @pytest.mark.slow
