@@ -51,7 +51,7 @@ BUCKET_MIN = 512
 """The smallest pixel bucket (``bucket``).
 
 512, not 1024 as first chosen: at 128² a key's coarse levels (~620 mesh pixels) and its full-size working
-set (a quarter of ~2500) were padded to 1024 rows, two thirds of them weightless, and a step's cost is its
+set (a quarter of ~2500) were padded to 1024 rows, two fifths of them weightless, and a step's cost is its
 rows (docs/fitter.md, "Compiling once")."""
 
 
