@@ -67,8 +67,7 @@ from jaxtyping import Array, Float, Int
 from shadingrig.render import EditParams, edit_push
 from shadingrig.rigs import HIGHLIGHT, LIT, SHADOW
 
-from ._params import ANISOTROPY_MAX, GAIN_MAX, Scale, unpack_one, width
-from ._shell import SHELL_MAX, SHELL_MIN
+from ._params import Scale, from_raw, unpack_one, width
 
 COUPLING_UNITS: dict[str, tuple[float, ...]] = {
     "position": (0.15, 0.15, 0.05),
@@ -228,42 +227,35 @@ def _first(params: EditParams) -> EditParams:
     return EditParams(*(x[0] for x in params))
 
 
-def coupling_features(raw: Float[Array, "... P"], free: tuple[str, ...]) -> Float[Array, "... P"]:
+def coupling_features(raw: Float[Array, "... P"], free: tuple[str, ...], scale: Scale) -> Float[Array, "... P"]:
     """Each raw number as the parameter it sets, in ``COUPLING_UNITS`` (the coupling compares these).
 
-    The locator's tangent numbers are kept (≈ radians about the anchor); its height, the gain's
-    magnitude, size, the warps, anisotropy, sharpness and normal smoothing are taken to their values;
-    rotation (radians) and radius (log) are their raw numbers.
+    The locator's tangent numbers are kept (≈ radians about the anchor); its height (diagonals above the
+    shell), the gain's magnitude, size, the warps, anisotropy, sharpness and normal smoothing are taken to
+    their values (``from_raw``, under the fit's ranges in ``scale``: a unit of gain is 0.5 of gain whatever
+    the artist's ``gain_range``); rotation (radians) and radius (log) are their raw numbers.
     """
     cols, i = [], 0
-    sig = jax.nn.sigmoid
     for name in free:
         w = width(name)
         r = raw[..., i : i + w]
         units = jnp.asarray(COUPLING_UNITS[name], raw.dtype)
         if name == "position":
-            v = jnp.concatenate([r[..., :2], (SHELL_MIN + (SHELL_MAX - SHELL_MIN) * sig(r[..., 2:3]))], axis=-1)
-        elif name in ("gain", "size", "anisotropy", "sharpness", "normal_smoothing"):
-            v = sig(r)
-        elif name in ("bend", "bulge"):
-            v = jnp.tanh(r)
+            h = scale.shell_min + (scale.shell_max - scale.shell_min) * jax.nn.sigmoid(r[..., 2:3])
+            v = jnp.concatenate([r[..., :2], h], axis=-1)
+        elif name in ("gain", "size", "anisotropy", "sharpness", "normal_smoothing", "bend", "bulge"):
+            v = from_raw(name, r, scale)
         else:
             v = r
-        # the magnitude in gain units (exactly so for the default gain range; under an artist's range it is
-        # σ rescaled alike at every key, which is all a comparison of two keys of one edit needs)
-        if name == "gain":
-            v = v * GAIN_MAX
-        elif name == "anisotropy":
-            v = v * ANISOTROPY_MAX
         cols.append(v / units)
         i += w
     return jnp.concatenate(cols, axis=-1)
 
 
 def coupling_residual(raw: Float[Array, "K E P"], active: Float[Array, " E"], coupling: Coupling, couple,
-                      free: tuple[str, ...]) -> Float[Array, " QEP"]:
+                      free: tuple[str, ...], scale: Scale) -> Float[Array, " QEP"]:
     """``sqrt(μ w_q) (f(θ_a) − t_q)`` for every coupling row ``q`` and active edit."""
-    f = coupling_features(raw, free)  # (K, E, P)
+    f = coupling_features(raw, free, scale)  # (K, E, P)
     diff = f[coupling.a] - coupling.target  # (Q, E, P)
     scale = jnp.sqrt(couple * coupling.weight)[:, None, None] * active[None, :, None]
     return (scale * diff).reshape(-1)
@@ -293,7 +285,7 @@ def residual(raw: Float[Array, "1 E P"], fixed: Fixed, data: KeyData, anneal: An
     own = _first(fixed.params)
     hinge = jax.vmap(lambda d: group_residual(raw[0], own, d, fixed, anneal, pushes_sum, three_tones))(data)
     ridge = jnp.sqrt(anneal.reg) * (raw[0] - fixed.raw0[0]) * fixed.active[:, None]
-    return jnp.concatenate([hinge.reshape(-1), ridge.reshape(-1), coupling_residual(raw, fixed.active, coupling, anneal.couple, free)])
+    return jnp.concatenate([hinge.reshape(-1), ridge.reshape(-1), coupling_residual(raw, fixed.active, coupling, anneal.couple, free, fixed.scale)])
 
 
 def field_of(raw, fixed: Fixed, data: KeyData, pushes_sum, softness=0.0) -> Float[Array, "K N"]:

@@ -80,7 +80,7 @@ def coupling_for(targets: Sequence[np.ndarray], weights: Sequence[float], shape:
     return Coupling(jnp.zeros(qb, jnp.int32), jnp.asarray(t, dt), jnp.asarray(w, dt))
 
 
-_features = jax.jit(coupling_features, static_argnums=1)
+_features = jax.jit(coupling_features, static_argnums=1)  # (raw, free, scale)
 
 
 class Start(NamedTuple):
@@ -281,7 +281,7 @@ class RigSolver:
     def coupling(self, raw: Float[np.ndarray, "K E P"], k: int) -> Coupling:
         """Key ``k``'s coupling rows: its neighbours' current features as targets."""
         nb = self.neighbours[k]
-        feats = np.asarray(_features(jnp.asarray(raw, jnp.result_type(float)), self.free)) if nb else None
+        feats = np.asarray(_features(jnp.asarray(raw, jnp.result_type(float)), self.free, self.scale)) if nb else None
         return coupling_for([feats[j] for j, _ in nb] if nb else [], [w for _, w in nb], raw.shape[1:])
 
     def partners(self, raw: Float[np.ndarray, "K E P"], fixed: Fixed, k: int) -> tuple[Any, np.ndarray]:

@@ -10,7 +10,7 @@ wants ``shadingrig.fit`` (``fit_rig``, ``run_job``, …). docs/fitter.md says wh
   :meth:`~RigSolver.run_block`, working set, scoring, seeding), :func:`neighbours`, ``WORKING_SET_MIN``;
 - one stage: :class:`Stage`, :func:`run_stage`, :func:`compiled`, :func:`lm_solver`, :class:`StepBudget`,
   the schedule's constants; the residual (:func:`residual`, :func:`make_pushes_sum`, :class:`Anneal`,
-  :class:`KeyData`, :class:`Fixed`, :class:`Coupling`);
+  :class:`KeyData`, :class:`Fixed`, :class:`Coupling`, :func:`coupling_features`);
 - packing (:func:`pack`, :func:`unpack`, :class:`Scale`, :func:`anchor_frames`, …) and the shell;
 - the output rig: :func:`build_rig`;
 - test problems for the benchmarks and tests: :func:`model_case`, :func:`drawn_case`, the moving cases of
@@ -32,6 +32,7 @@ from ._params import (
     anchor_frames as anchor_frames,
     pack as pack,
     position_to_raw as position_to_raw,
+    to_raw as to_raw,
     unpack as unpack,
     unpack_one as unpack_one,
 )
@@ -40,6 +41,7 @@ from ._report import flagged as flagged
 from ._pyramid import Level as Level, LockedEdits as LockedEdits, bucket as bucket, key_levels as key_levels, level_factors as level_factors
 from ._residual import Anneal as Anneal, Coupling as Coupling, Fixed as Fixed, KeyData as KeyData
 from ._residual import blend_pair as blend_pair, make_pushes_sum as make_pushes_sum, residual as residual
+from ._residual import COUPLING_UNITS as COUPLING_UNITS, coupling_features as coupling_features
 from ._shell import N_LAT as N_LAT, N_LON as N_LON, SHELL_MAX as SHELL_MAX, SHELL_MIN as SHELL_MIN, Shell as Shell
 from ._shell import make_shell as make_shell, outer_radius_np as outer_radius_np
 from ._solve import (

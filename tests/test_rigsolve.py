@@ -12,9 +12,9 @@ import pytest
 
 from shadingrig.examples import example_path
 from shadingrig.fit.internal import model_case
-from shadingrig.fit.internal import (FADE_GAIN, GAIN_MAX, SHELL_MAX, SHELL_MIN, Anneal, EditValues, Region, RigSolver, Scale,
-                                     anchor_frames, bucket, build_rig, from_rig, group_regions, make_pushes_sum, make_shell,
-                                     neighbours, outer_radius_np, position_to_raw, residual, seed_group, unpack,
+from shadingrig.fit.internal import (COUPLING_UNITS, FADE_GAIN, GAIN_MAX, SHELL_MAX, SHELL_MIN, Anneal, EditValues, Region, RigSolver, Scale,
+                                     anchor_frames, bucket, build_rig, coupling_features, from_rig, group_regions, make_pushes_sum, make_shell,
+                                     neighbours, outer_radius_np, position_to_raw, residual, seed_group, to_raw, unpack,
                                      unwrap_rotations)
 from shadingrig.render import EditParams, load_mesh
 from shadingrig.rigs import KEY_PARAMS
@@ -202,6 +202,26 @@ def test_coupling_rows_vanish_at_the_neighbour_s_values_and_weigh_closer_keys_mo
     assert abs(float(np.abs(c).max()) - math.sqrt(1e-2 / omega)) < 1e-3 * math.sqrt(1e-2 / omega)
     closer = neighbours([rs.lights[0], rs.lights[0] * 0.9 + rs.lights[1] * 0.1])
     assert closer[0][0][1] > rs.neighbours[0][0][1]
+
+
+def test_a_coupling_unit_is_the_same_change_of_each_parameter_whatever_the_artist_s_ranges(mesh):
+    default = _scale(mesh)
+    narrow = default._replace(gain_min=0.2, gain_max=1.0, size_min=0.05, size_max=0.3, shell_min=0.01, shell_max=0.1)
+    free = ("position", "gain", "size", "sharpness")
+    a = {"gain": 0.3, "size": 0.1, "sharpness": 0.4, "height": 0.02}
+    b = {"gain": 0.8, "size": 0.2, "sharpness": 0.6, "height": 0.07}
+    units = [COUPLING_UNITS["position"][2], COUPLING_UNITS["gain"][0], COUPLING_UNITS["size"][0], COUPLING_UNITS["sharpness"][0]]
+    want = np.asarray([(b[n] - a[n]) / u for n, u in zip(("height", "gain", "size", "sharpness"), units)])
+
+    def raw(v, sc):
+        h = (v["height"] - sc.shell_min) / (sc.shell_max - sc.shell_min)
+        return jnp.asarray([0.01, -0.02, math.log(h / (1 - h))] + [float(to_raw(n, np.asarray([v[n]]), sc)[0])
+                                                                   for n in ("gain", "size", "sharpness")], jnp.float32)
+
+    for sc in (default, narrow):
+        d = np.asarray(coupling_features(raw(b, sc), free, sc) - coupling_features(raw(a, sc), free, sc))
+        assert np.allclose(d[:2], 0.0, atol=1e-6)  # the locator's direction did not move
+        assert np.allclose(d[2:], want, rtol=1e-4), (sc.gain_min, d[2:], want)
 
 
 def _region(points, sign=-1):
