@@ -40,8 +40,8 @@ CASE_FLOOR = 0.75
 median at ``SWEEP_MEDIAN``, every case at ``CASE_FLOOR``. Drawn: issue 9's suite floor (median ≥ 0.85);
 model-made: a regression floor, not the issue's 0.93, which the fitter does not reach (docs/fitter.md, "What
 limits the look between keys today"). benchmarks/between.py, 2026-12-22, 128², seeds 0..7: model-made
-0.849 0.873 0.861 0.904 0.902 0.863 0.844 0.845 (median 0.862), drawn 0.803 0.856 0.967 0.834 0.933 0.981
-0.918 0.894 (median 0.906); the stroke keeps ≥ 0.813 of its pixels. One case moves by ±0.03–0.1 with any
+0.839 0.880 0.864 0.905 0.901 0.851 0.849 0.847 (median 0.857), drawn 0.829 0.864 0.967 0.856 0.944 0.978
+0.925 0.907 (median 0.916); the stroke keeps ≥ 0.870 of its pixels. One case moves by ±0.03–0.1 with any
 change of the fitter or the CPU, so a floor on one case is either loose or flaky; the median of eight is
 neither."""
 SWEEP_SEEDS, SWEEP_SIZE = range(8), 128
