@@ -257,8 +257,8 @@ def coupling_residual(raw: Float[Array, "K E P"], active: Float[Array, " E"], co
     """``sqrt(μ w_q) (f(θ_a) − t_q)`` for every coupling row ``q`` and active edit."""
     f = coupling_features(raw, free, scale)  # (K, E, P)
     diff = f[coupling.a] - coupling.target  # (Q, E, P)
-    scale = jnp.sqrt(couple * coupling.weight)[:, None, None] * active[None, :, None]
-    return (scale * diff).reshape(-1)
+    row_weight = jnp.sqrt(couple * coupling.weight)[:, None, None] * active[None, :, None]
+    return (row_weight * diff).reshape(-1)
 
 
 def group_residual(raw_k, params_k, data_k: KeyData, fixed: Fixed, anneal: Anneal, pushes_sum, three_tones: bool):
