@@ -111,8 +111,13 @@ def position_from_raw(raw: Float[Array, "3"], anchor: Float[Array, "3 3"], scale
     """The locator of raw ``(a, b, raw_h)`` about the edit's anchor frame (JAX)."""
     v = anchor[0] + raw[0] * anchor[1] + raw[1] * anchor[2]
     u = v / jnp.sqrt(jnp.sum(v * v))
-    h = scale.shell_min + (scale.shell_max - scale.shell_min) / (1.0 + jnp.exp(-raw[2]))
-    return scale.centre + (outer_radius(scale.shell, u) + scale.diagonal * h) * u
+    return scale.centre + (outer_radius(scale.shell, u) + scale.diagonal * height_from_raw(raw[2], scale)) * u
+
+
+def height_from_raw(raw_h: Float[Array, "..."], scale: Scale) -> Float[Array, "..."]:
+    """The locator's height above the shell's outer radius, in bounding-box diagonals:
+    ``h = h_min + (h_max − h_min) σ(raw_h)``, within the job's shell ``[shell_min, shell_max]`` (JAX)."""
+    return scale.shell_min + (scale.shell_max - scale.shell_min) / (1.0 + jnp.exp(-raw_h))
 
 
 def position_to_raw(p: Float[np.ndarray, "*E 3"], anchor: Float[np.ndarray, "*E 3 3"], scale: Scale) -> Float[np.ndarray, "*E 3"]:

@@ -67,7 +67,7 @@ from jaxtyping import Array, Float, Int
 from shadingrig.render import EditParams, edit_push
 from shadingrig.rigs import HIGHLIGHT, LIT, SHADOW
 
-from ._params import Scale, from_raw, unpack_one, width
+from ._params import Scale, from_raw, height_from_raw, unpack_one, width
 
 COUPLING_UNITS: dict[str, tuple[float, ...]] = {
     "position": (0.15, 0.15, 0.05),
@@ -241,8 +241,7 @@ def coupling_features(raw: Float[Array, "... P"], free: tuple[str, ...], scale: 
         r = raw[..., i : i + w]
         units = jnp.asarray(COUPLING_UNITS[name], raw.dtype)
         if name == "position":
-            h = scale.shell_min + (scale.shell_max - scale.shell_min) * jax.nn.sigmoid(r[..., 2:3])
-            v = jnp.concatenate([r[..., :2], h], axis=-1)
+            v = jnp.concatenate([r[..., :2], height_from_raw(r[..., 2:3], scale)], axis=-1)
         elif name in ("gain", "size", "anisotropy", "sharpness", "normal_smoothing", "bend", "bulge"):
             v = from_raw(name, r, scale)
         else:
