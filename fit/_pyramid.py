@@ -3,8 +3,9 @@
 A key's pixels at one level are the cared-for mesh pixels of all its paintings, downsampled by the
 level's factor (``level_factors``: coarse first, the last level full size). The solve sees them as
 ``KeyData`` row groups (``fit._residual``): per key its own pixels, and, between neighbouring keys, the
-pixels both keys paint alike at the light halfway between them (``in_between``: a shape painted at both
-keys is a target there too). Pixel counts are padded to a few bucket sizes (``bucket``) so that a problem
+pixels of both keys' paintings at the light halfway between them (``in_between``): those painted alike
+with their tone (a shape painted at both keys is a target there too), the rest, at a tenth of the weight,
+with the tone the painted shapes morphed halfway give them (``fit._morph``). Pixel counts are padded to a few bucket sizes (``bucket``) so that a problem
 shape compiles once; the base field of each group holds ``n · L`` (shadowed pixels at −1 where the toon
 casts shadows) and every locked edit, which the solve does not move.
 """
@@ -22,9 +23,10 @@ from jaxtyping import Bool, Float, Int
 
 from shadingrig.render import Camera, EditParams, GBuffer, gbuffer
 from shadingrig.render.internal import as_params, edit_pushes
-from shadingrig.rigs import Mesh, Rig, rig_params
+from shadingrig.rigs import Mesh, Rig, band_tones, rig_params
 from shadingrig.rigs.internal import FORWARD_AXES, UP_AXES, blend_plan
 
+from ._morph import halfway_guess
 from ._problem import KeySpec, Painting
 from ._residual import KeyData
 
@@ -34,6 +36,15 @@ COARSE_MIN_PX = 48
 """The coarsest level keeps at least this many pixels a side (a smaller image gets fewer coarse levels)."""
 MID_WEIGHT = 0.5
 """Care weight of the pixels painted alike at two neighbouring keys, at the light halfway between them."""
+GUESS_WEIGHT = 0.1
+"""Care weight of a halfway pixel the two keys paint differently (its tone ``fit._morph.halfway_guess``'s), as a
+fraction of ``MID_WEIGHT``.
+
+A guess, weighed as one. On ``benchmarks/between.py``'s 16 moving cases and the Suzanne stroke (128², per case
+the worst held-out IoU of t = ¼, ½, ¾; 23 December 2026), against no rows there: at 0.1 drawn shapes median /
+worst 0.899 / 0.838 → 0.909 / 0.863, the stroke kept 77 % → 91 %, model-made 0.863 / 0.837 → 0.863 / 0.838;
+at 0.25 drawn 0.924 / 0.836 and model-made 0.832 / 0.799; at 1 drawn 0.912 / 0.860, model-made 0.827 / 0.742
+(docs/fitter.md, "The in-between rows")."""
 
 
 def level_factors(width: int, height: int, n_levels: int = PYRAMID_LEVELS) -> list[int]:
@@ -95,16 +106,24 @@ class Level:
     labels: list[np.ndarray]
 
 
+def painting_gbuffer(mesh: Mesh, painting: Painting, f: int, backend: str, light, cache: dict) -> GBuffer:
+    """The G-buffer of ``painting``'s camera downsampled by ``f`` (``light``: trace cast shadows towards it), traced
+    once per painting name and factor (``cache``)."""
+    cam = painting.camera
+    ck = (painting.name, f)
+    if ck not in cache:
+        w, h = max(1, cam.width // f), max(1, cam.height // f)
+        cache[ck] = gbuffer(painting.mesh_or(mesh), cam.with_size(w, h) if f > 1 else cam, backend=backend, light=light)
+    return cache[ck]
+
+
 def build_level(mesh: Mesh, key: KeySpec, f: int, backend: str, cast: bool, cache: dict) -> Level:
     """Key ``key``'s pixels at downsampling factor ``f`` (G-buffers traced once per painting and factor: ``cache``)."""
     ps, ns, ls, vs, index, gbs, labs = [], [], [], [], [], [], []
     for i, painting in enumerate(key.paintings):
         cam = painting.camera
         w, h = max(1, cam.width // f), max(1, cam.height // f)
-        ck = (painting.name, f)
-        if ck not in cache:
-            cache[ck] = gbuffer(painting.mesh_or(mesh), cam.with_size(w, h) if f > 1 else cam, backend=backend, light=key.light if cast else None)
-        gb = cache[ck]
+        gb = painting_gbuffer(mesh, painting, f, backend, key.light if cast else None, cache)
         lab = _downsample_labels(painting.labels, f, w, h)
         sel = gb.mask & (lab >= 0)
         flat = np.flatnonzero(sel.ravel())
@@ -129,8 +148,9 @@ def key_levels(mesh: Mesh, key: KeySpec, backend: str, cast: bool, cache: dict) 
 
 
 def key_data(level: Level, light: Float[np.ndarray, " 3"], up: str, base_extra: Float[np.ndarray, " N"], nb: int,
-             care: float = 1.0) -> KeyData:
-    """One row group's pixels at one level, padded to ``nb`` (no leading axis; ``partner`` set at solve time)."""
+             care: float | Float[np.ndarray, " N"] = 1.0) -> KeyData:
+    """One row group's pixels at one level, padded to ``nb`` (no leading axis; ``partner`` set at solve time);
+    ``care``: the pixels' care weight, one for all or one each."""
     n_real = len(level.p)
     pad = nb - n_real
     dt = jnp.result_type(float)
@@ -144,7 +164,7 @@ def key_data(level: Level, light: Float[np.ndarray, " 3"], up: str, base_extra: 
         width = [(0, pad)] + [(0, 0)] * (a.ndim - 1)
         return np.pad(a, width, constant_values=fill)
 
-    weight = np.full(n_real, float(care))
+    weight = np.broadcast_to(np.asarray(care, np.float64), (n_real,))
     n_pad = padded(level.n)
     if pad:
         n_pad[n_real:] = (0.0, 0.0, 1.0)  # a unit normal keeps the model finite at padding (weight 0 drops it)
@@ -211,11 +231,13 @@ def locked_field(locked: EditParams | None, level: Level, light: Float[np.ndarra
 
 # ------------------------------------------------------------------ between neighbouring keys
 class Mid(NamedTuple):
-    """Key ``k``'s in-between row group towards neighbour ``neighbour``: its pixels at every level, at ``light``."""
+    """Key ``k``'s in-between row group towards neighbour ``neighbour``: its pixels at every level, at ``light``,
+    and their care weights per level (``MID_WEIGHT``, times ``GUESS_WEIGHT`` where the tone is a guess)."""
 
     neighbour: int
     levels: list[Level]
     light: Float[np.ndarray, " 3"]
+    care: list[Float[np.ndarray, " N"]]
 
 
 def _same_camera(a: Camera, b: Camera) -> bool:
@@ -235,41 +257,64 @@ def midway(lights: Sequence[np.ndarray], k: int, l: int) -> Float[np.ndarray, " 
     return L / np.linalg.norm(L)
 
 
-def agreement(key_a: KeySpec, key_b: KeySpec, light: Float[np.ndarray, " 3"]) -> KeySpec | None:
-    """The pixels painted alike under two keys (paintings of one camera), as a key at ``light``; None if none."""
-    paintings = []
+def halfway_key(key_a: KeySpec, key_b: KeySpec, light: Float[np.ndarray, " 3"], plain) -> tuple[KeySpec, list[np.ndarray]] | None:
+    """The pixels of two keys' paintings (of one camera) as a key at ``light`` halfway between them: those painted
+    alike with their tone, the rest with ``fit._morph.halfway_guess``'s; and per painting which pixels are guesses.
+
+    ``plain(painting, light)``: the plain toon's tones of that painting's view under ``light``. None if the keys
+    share no camera.
+    """
+    paintings, guessed = [], []
     for pa in key_a.paintings:
         for pb in key_b.paintings:
             # only one camera's paintings compare pixel for pixel; the first match is enough
             # (and one posed mesh: a pixel of two poses is not one point of the surface)
             if _same_camera(pa.camera, pb.camera) and pa.labels.shape == pb.labels.shape and pa.mesh is pb.mesh:
                 both = (pa.labels == pb.labels) & (pa.labels >= 0)
-                if both.any():
-                    paintings.append(Painting(pa.name, pa.camera, np.where(both, pa.labels, -1).astype(pa.labels.dtype),
-                                              pa.mesh))
+                guess = halfway_guess(pa.labels, pb.labels, plain(pa, key_a.light), plain(pa, key_b.light), plain(pa, light))
+                labels = np.where(both, pa.labels, np.where((pa.labels >= 0) & (pb.labels >= 0), guess, -1))
+                if (labels >= 0).any():
+                    paintings.append(Painting(pa.name, pa.camera, labels.astype(pa.labels.dtype), pa.mesh))
+                    guessed.append(~both & (labels >= 0))
                 break
     if not paintings:
         return None
-    return KeySpec(f"{key_a.name}~{key_b.name}", np.asarray(light, np.float64), tuple(paintings))
+    return KeySpec(f"{key_a.name}~{key_b.name}", np.asarray(light, np.float64), tuple(paintings)), guessed
+
+
+def _level_care(level: Level, guessed: Sequence[np.ndarray]) -> Float[np.ndarray, " N"]:
+    """``MID_WEIGHT`` per pixel of ``level``, times ``GUESS_WEIGHT`` where its tone is a guess."""
+    parts = []
+    for j, flat, (h, w) in level.index:
+        f = guessed[j].shape[1] // w  # the level's factor (build_level: w = W // f)
+        parts.append(_downsample_labels(guessed[j].astype(np.int8), f, w, h).ravel()[flat] > 0)
+    return np.where(np.concatenate(parts), MID_WEIGHT * GUESS_WEIGHT, MID_WEIGHT)
 
 
 def in_between(mesh: Mesh, keys: Sequence[KeySpec], neighbours: Sequence[Sequence[tuple[int, float]]], n_levels: int,
-               backend: str, cache: dict) -> list[list[Mid]]:
-    """Per key, a row group per neighbour: the pixels both paint alike, at the light halfway between them.
+               backend: str, cache: dict, thresholds: tuple[float, float | None]) -> list[list[Mid]]:
+    """Per key, a row group per neighbour: both keys' painted pixels at the light halfway between them
+    (``halfway_key``: alike ones with their tone, the rest guessed; ``thresholds``: the toon's ``(τ_s, τ_h)``).
 
-    Keys with no painting of a common camera, or whose agreement has fewer pyramid levels than the keys
+    Keys with no painting of a common camera, or whose halfway key has fewer pyramid levels than the keys
     (a smaller image), have none towards each other.
     """
     lights = [np.asarray(k.light, np.float64) for k in keys]
+
+    def plain(painting: Painting, light) -> np.ndarray:
+        # cast shadows are not traced here: in_between is only built for toons that cast none
+        gb = painting_gbuffer(mesh, painting, 1, backend, None, cache)
+        L = np.asarray(light, np.float64)
+        return np.where(gb.mask, band_tones(gb.normal @ (L / np.linalg.norm(L)), *thresholds), -1)
+
     out: list[list[Mid]] = [[] for _ in keys]
     for k, nb in enumerate(neighbours):
         for l, _ in nb:
             L = midway(lights, k, l)
-            agree = agreement(keys[k], keys[l], L)
-            if agree is None:
+            half = halfway_key(keys[k], keys[l], L, plain)
+            if half is None:
                 continue
-            # cast shadows are not traced here: in_between is only built for toons that cast none
-            lvls = key_levels(mesh, agree, backend, False, cache)
+            lvls = key_levels(mesh, half[0], backend, False, cache)
             if len(lvls) == n_levels and len(lvls[-1].p):
-                out[k].append(Mid(l, lvls, L))
+                out[k].append(Mid(l, lvls, L, [_level_care(lv, half[1]) for lv in lvls]))
     return out

@@ -35,7 +35,9 @@ Residual, three parts:
   midpoint of their segment in MODEL.md's blend plane, where the blend gives
   each of them weight ½), the pixels both keys' paintings (of one camera)
   paint alike are a target too: a shape painted at both keys is kept between
-  them. The rig there plays ``blend(θ_k, θ_l, ½)`` (scalars averaged,
+  them; the pixels they paint differently are a weak target (a tenth of the
+  weight), the tone the painted shapes morphed halfway give them
+  (``fit._morph``). The rig there plays ``blend(θ_k, θ_l, ½)`` (scalars averaged,
   locators about the pivot, MODEL.md), so these rows depend on both keys.
 
 The rig's cost is minimised block by block (``fit._solver``): key ``k``'s numbers

@@ -30,7 +30,7 @@ from shadingrig.rigs import HIGHLIGHT, LIT, SHADOW, Mesh, ShadingRigError, Toon,
 from ._init import View, group_regions, regions, seed_group
 from ._params import Scale, anchor_frames, check_free, movable, pack, unpack
 from ._problem import FitSettings, KeySpec, Progress
-from ._pyramid import (MID_WEIGHT, Level, LockedEdits, Mid, bucket, group_of, in_between, key_data, key_levels, locked_field,
+from ._pyramid import (Level, LockedEdits, Mid, bucket, group_of, in_between, key_data, key_levels, locked_field,
                        stack_groups)
 from ._residual import Coupling, Fixed, KeyData, coupling_features
 from ._shell import make_shell
@@ -127,7 +127,8 @@ class RigSolver:
         self.neighbours = neighbours(self.lights)
         # under cast shadows every in-between light would need a shadow trace of its own, which the fitter
         # does not make: a toon that casts shadows fits its keys alone
-        self.mids: list[list[Mid]] = (in_between(mesh, keys, self.neighbours, self.n_levels, settings.backend, self.cache)
+        self.mids: list[list[Mid]] = (in_between(mesh, keys, self.neighbours, self.n_levels, settings.backend, self.cache,
+                                                 (toon.shadow_threshold, toon.highlight_threshold))
                                       if not cast and len(keys) > 1 else [[] for _ in keys])
         buckets = [bucket(max(len(lv[li].p) for lv in self.levels)) for li in range(self.n_levels)]
         self.data: list[KeyData] = self._keys_at_levels(buckets)  # [level]: every key's own group (leading K)
@@ -156,7 +157,7 @@ class RigSolver:
                 for mid in self.mids[k]:
                     lvl = mid.levels[li]
                     base = locked_field(self.locked.at(mid.light), lvl, mid.light, self.up)
-                    groups.append(key_data(lvl, mid.light, self.up, base, buckets[li], care=MID_WEIGHT))
+                    groups.append(key_data(lvl, mid.light, self.up, base, buckets[li], care=mid.care[li]))
                 # 2^k or 1.5·2^k groups (1, 2, 3, 4, 6, 8, …), padded with weightless copies: few block shapes
                 # to compile, at most a third of a block's rows weightless (a power of two wasted up to half)
                 pad = groups[0]._replace(weight=jnp.zeros_like(groups[0].weight))
@@ -223,13 +224,14 @@ class RigSolver:
 
     def score_raw(self, raw: Float[np.ndarray, "K E P"], fixed: Fixed) -> float:
         """Mean wrong fraction over the keys, plus half the mean over the in-between groups."""
-        # the in-between pixels are inferred (painted alike at both keys), not painted at that light: half weight
+        # the in-between pixels are inferred (painted alike at both keys, or guessed), not painted at that light: half
+        # weight; every in-between pixel counts alike here, guessed or not (docs/fitter.md, "The in-between rows")
         keys = float(np.mean(self.wrong_fractions(self.key_fields(raw, fixed))))
         mids = self.mid_wrong(raw, fixed)
         return keys + (0.5 * float(np.mean(mids)) if mids else 0.0)
 
     def mid_wrong(self, raw: Float[np.ndarray, "K E P"], fixed: Fixed) -> list[float]:
-        """The wrong fraction of every in-between row group (pixels painted alike at two keys, halfway between)."""
+        """The wrong fraction of every in-between row group (both keys' pixels halfway between them, ``Mid``)."""
         out = []
         for k in range(self.n_keys):
             if not self.mids[k]:

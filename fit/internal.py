@@ -38,7 +38,9 @@ from ._params import (
 )
 from ._problem import KeyRecord as KeyRecord
 from ._report import flagged as flagged
-from ._pyramid import Level as Level, LockedEdits as LockedEdits, bucket as bucket, key_levels as key_levels, level_factors as level_factors
+from ._morph import halfway_guess as halfway_guess, signed_distance as signed_distance
+from ._pyramid import GUESS_WEIGHT as GUESS_WEIGHT, MID_WEIGHT as MID_WEIGHT, Level as Level, LockedEdits as LockedEdits, bucket as bucket
+from ._pyramid import key_levels as key_levels, level_factors as level_factors
 from ._residual import Anneal as Anneal, Coupling as Coupling, Fixed as Fixed, KeyData as KeyData
 from ._residual import blend_pair as blend_pair, make_pushes_sum as make_pushes_sum, residual as residual
 from ._residual import COUPLING_UNITS as COUPLING_UNITS, coupling_features as coupling_features

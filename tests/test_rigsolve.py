@@ -163,6 +163,38 @@ def test_a_key_block_holds_its_own_pixels_and_one_group_per_neighbour_padded_wit
             assert np.all(w[:real].max(axis=1) > 0) and not np.any(w[real:])
 
 
+def test_the_halfway_group_holds_both_keys_pixels_alike_ones_as_painted_the_rest_guessed_at_a_tenth_of_the_weight(two_key_solver):
+    from shadingrig.fit.internal import GUESS_WEIGHT, MID_WEIGHT, halfway_guess
+    from shadingrig.rigs import band_tones
+
+    rs, _, _ = two_key_solver
+    mid = rs.mids[0][0]
+    pa, pb = rs.keys[0].paintings[0], rs.keys[1].paintings[0]
+    lv = mid.levels[-1]
+    _, flat, _ = lv.index[0]
+    la, lb = pa.labels.ravel()[flat], pb.labels.ravel()[flat]
+    gb = lv.gbufs[0]
+    both = (pa.labels >= 0) & (pb.labels >= 0) & gb.mask
+    assert len(flat) == both.sum()  # every pixel both keys paint, not only those painted alike
+    alike = la == lb
+    assert 0 < np.sum(~alike) < len(flat)
+    care = mid.care[-1]
+    assert np.all(care[alike] == MID_WEIGHT) and np.allclose(care[~alike], MID_WEIGHT * GUESS_WEIGHT)
+    assert np.array_equal(lv.label[alike], la[alike])
+
+    def plain(L):
+        return np.where(gb.mask, band_tones(gb.normal @ (L / np.linalg.norm(L)), rs.tau_s, rs.tau_h), -1)
+
+    guess = halfway_guess(pa.labels, pb.labels, plain(rs.lights[0]), plain(rs.lights[1]), plain(mid.light))
+    assert np.array_equal(lv.label[~alike], guess.ravel()[flat][~alike])
+    # the coarse levels weigh their pixels alike (the guesses downsampled with the labels)
+    for lvl, c in zip(mid.levels, mid.care):
+        assert c.shape == lvl.label.shape and set(np.unique(c)) <= {MID_WEIGHT, MID_WEIGHT * GUESS_WEIGHT}
+    # and the block's halfway group carries those weights
+    w = np.asarray(rs.blocks[-1][0].weight)[1, : len(care)]
+    assert np.allclose(w, care)
+
+
 @pytest.mark.slow  # ~2 min of a worker: in CI (CI=true), out of the default run kept under 15 min
 def test_a_key_block_s_jacobian_formed_edit_by_edit_is_autodiff_s(two_key_solver):
     rs, fixed, raw = two_key_solver
@@ -259,7 +291,7 @@ def test_halfway_between_two_keys_the_rows_play_the_blend_of_both(two_key_solver
     values = rs.values(raw, fixed, rs.seeds(rs.no_edits(), 2).count)
     names = [f"e{i}" for i in range(values.count)]
     rig = build_rig(rs.mesh, rs.keys, rs.toon, "Y", names, values)
-    l, lvls, L = rs.mids[0][0]
+    l, lvls, L = rs.mids[0][0].neighbour, rs.mids[0][0].levels, rs.mids[0][0].light
     d = rs.block_data(raw, fixed, 0, rs.n_levels - 1)
     s = block_hard_field(raw[0:1], rs.block(fixed, 0), d, rs.free, False)[1, : len(lvls[-1].p)]
     gb = lvls[-1].gbufs[0]
