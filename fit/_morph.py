@@ -20,8 +20,8 @@ key only (``d = +∞`` at the other). The guess is the plain toon at the halfway
 with those regions laid over it: shadow inside the needs-shadow region, lit inside the needs-light region
 where the plain toon is shadow (where both regions claim a pixel, the one it lies deeper inside wins).
 
-It is a guess, and the fitter weighs it as one (``fit._pyramid.GUESS_WEIGHT``): right on 96–99.9 % of the
-differing pixels of ``benchmarks/between.py``'s drawn shapes halfway (the fitted rig: 90–98 %), but on only
+It is a guess, and the fitter weighs it as one (``fit._pyramid.GUESS_WEIGHT``): right on 95.8–99.9 % of the
+differing pixels of ``benchmarks/between.py``'s drawn shapes halfway (the fitted rig: 89.8–98.4 %), but on only
 57–86 % of its model-made cases' (the rig: 74–94 %), whose edits move the terminator itself
 (docs/fitter.md, "What limits the look between keys today").
 """

@@ -282,11 +282,11 @@ def halfway_key(key_a: KeySpec, key_b: KeySpec, light: Float[np.ndarray, " 3"], 
     return KeySpec(f"{key_a.name}~{key_b.name}", np.asarray(light, np.float64), tuple(paintings)), guessed
 
 
-def _level_care(level: Level, guessed: Sequence[np.ndarray]) -> Float[np.ndarray, " N"]:
-    """``MID_WEIGHT`` per pixel of ``level``, times ``GUESS_WEIGHT`` where its tone is a guess."""
+def _level_care(level: Level, f: int, guessed: Sequence[np.ndarray]) -> Float[np.ndarray, " N"]:
+    """``MID_WEIGHT`` per pixel of ``level`` (downsampling factor ``f``), times ``GUESS_WEIGHT`` where its tone is a
+    guess (``guessed``: per painting, at full size)."""
     parts = []
     for j, flat, (h, w) in level.index:
-        f = guessed[j].shape[1] // w  # the level's factor (build_level: w = W // f)
         parts.append(_downsample_labels(guessed[j].astype(np.int8), f, w, h).ravel()[flat] > 0)
     return np.where(np.concatenate(parts), MID_WEIGHT * GUESS_WEIGHT, MID_WEIGHT)
 
@@ -316,5 +316,7 @@ def in_between(mesh: Mesh, keys: Sequence[KeySpec], neighbours: Sequence[Sequenc
                 continue
             lvls = key_levels(mesh, half[0], backend, False, cache)
             if len(lvls) == n_levels and len(lvls[-1].p):
-                out[k].append(Mid(l, lvls, L, [_level_care(lv, half[1]) for lv in lvls]))
+                cam = half[0].paintings[0].camera  # key_levels' factors
+                care = [_level_care(lv, f, half[1]) for lv, f in zip(lvls, level_factors(cam.width, cam.height))]
+                out[k].append(Mid(l, lvls, L, care))
     return out
