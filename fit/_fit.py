@@ -17,12 +17,14 @@ that end up doing the same thing are merged, edits that do nothing pruned.
 
 The steps, in order: the first edits (``init``'s free edits, or seeds), the
 whole schedule (``fit._solver.RigSolver.solve``), rounds of re-seeding where
-the rig is still wrong, merging, pruning, and the rig (``fit._assemble``).
+the rig is still wrong, merging, pruning, a polish of the keys with the
+in-between held (``_polish``), and the rig (``fit._assemble``).
 docs/fitter.md says what each step holds and why its thresholds are what they are.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -57,6 +59,8 @@ MERGE_ROUNDS = 3
 """Pairs of similar edits tried for merging at most."""
 MERGE_SLACK = 0.0005
 """A merge is kept if the rig's wrong fraction grows by at most this much: one edit fewer is worth it."""
+POLISH_STEPS = 30
+"""LM steps of the polish: the schedule's last stage once more, uncoupled, with the in-between held (``_polish``)."""
 
 
 def fit_rig(
@@ -105,6 +109,7 @@ def fit_rig(
     edits = _reseed(solver, edits, budget, taken, schedule, settings.reseed_rounds)
     edits = _merge(solver, edits, schedule)
     edits = _prune(solver, edits, settings.prune_fraction)
+    edits = _polish(solver, edits, schedule)
 
     rig = build_rig(mesh, keys, toon, up, edits.names, unwrap_rotations(edits.values, lights), locked.edits, name)
     records = _records(keys, lights, solver.log, time.perf_counter() - t0)
@@ -171,6 +176,22 @@ def _reseed(solver: RigSolver, edits: EditSet, budget: int, taken: Sequence[str]
             break  # the next round would seed the same regions again
         edits = trial
     return edits
+
+
+def _polish(solver: RigSolver, edits: EditSet, schedule: Sequence[Stage]) -> EditSet:
+    """The keys refined with the in-between held where the coupled fit left it.
+
+    The coupling keeps each edit one edit from key to key, which is what carries the look between the keys, and
+    costs each key some of its fit. The polish lets it go: ``POLISH_STEPS`` more steps of the schedule's last
+    stage with no coupling, on ``RigSolver.held_between(edits)``, whose halfway rows hold the tones ``edits`` play
+    there where the keys paint differently (the painted tone where they paint alike). A key may then gain what
+    leaves the halfway image as it was; the solve keeps the best it sees, ``edits`` included (docs/fitter.md,
+    "The polish").
+    """
+    if edits.count == 0:
+        return edits
+    stage = dataclasses.replace(schedule[-1], max_steps=POLISH_STEPS, couple=0.0)
+    return solver.held_between(edits).solve(edits, [stage])
 
 
 def similar_pairs(values: EditValues, pivot: Float[np.ndarray, " 3"]) -> list[tuple[int, int]]:

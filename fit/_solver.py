@@ -14,6 +14,7 @@ pixels nearest the thresholds (:meth:`RigSolver.working_set`).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from collections.abc import Sequence
@@ -30,7 +31,7 @@ from shadingrig.rigs import HIGHLIGHT, LIT, SHADOW, Mesh, ShadingRigError, Toon,
 from ._init import View, group_regions, regions, seed_group
 from ._params import Scale, anchor_frames, check_free, movable, pack, unpack
 from ._problem import FitSettings, KeySpec, Progress
-from ._pyramid import (Level, LockedEdits, Mid, bucket, group_of, in_between, key_data, key_levels, locked_field,
+from ._pyramid import (MID_WEIGHT, Level, LockedEdits, Mid, bucket, group_of, in_between, key_data, key_levels, locked_field,
                        stack_groups)
 from ._residual import Coupling, Fixed, KeyData, coupling_features
 from ._shell import make_shell
@@ -130,9 +131,9 @@ class RigSolver:
         self.mids: list[list[Mid]] = (in_between(mesh, keys, self.neighbours, self.n_levels, settings.backend, self.cache,
                                                  (toon.shadow_threshold, toon.highlight_threshold))
                                       if not cast and len(keys) > 1 else [[] for _ in keys])
-        buckets = [bucket(max(len(lv[li].p) for lv in self.levels)) for li in range(self.n_levels)]
-        self.data: list[KeyData] = self._keys_at_levels(buckets)  # [level]: every key's own group (leading K)
-        self.blocks: list[list[KeyData]] = self._blocks(buckets)  # [level][key]: own group, then in-between
+        self.buckets = [bucket(max(len(lv[li].p) for lv in self.levels)) for li in range(self.n_levels)]
+        self.data: list[KeyData] = self._keys_at_levels(self.buckets)  # [level]: every key's own group (leading K)
+        self.blocks: list[list[KeyData]] = self._blocks(self.buckets)  # [level][key]: own group, then in-between
         self.pivot = np.asarray(mesh.centre, np.float64)
         dt = jnp.result_type(float)
         self.scale = Scale(jnp.asarray(self.pivot, dt), jnp.asarray(mesh.diagonal, dt), make_shell(mesh, self.pivot),
@@ -230,18 +231,48 @@ class RigSolver:
         mids = self.mid_wrong(raw, fixed)
         return keys + (0.5 * float(np.mean(mids)) if mids else 0.0)
 
-    def mid_wrong(self, raw: Float[np.ndarray, "K E P"], fixed: Fixed) -> list[float]:
-        """The wrong fraction of every in-between row group (both keys' pixels halfway between them, ``Mid``)."""
-        out = []
+    def mid_tones(self, raw: Float[np.ndarray, "K E P"], fixed: Fixed) -> list[list[np.ndarray]]:
+        """Per key, the hard tones the rig plays at each of its in-between row groups' full-size pixels (``Mid``)."""
+        out: list[list[np.ndarray]] = []
         for k in range(self.n_keys):
             if not self.mids[k]:
+                out.append([])
                 continue
             d = self.block_data(raw, fixed, k, self.n_levels - 1)
             s = block_hard_field(raw[k : k + 1], self.block(fixed, k), d, self.free, self.tau_h is not None)
-            for g, mid in enumerate(self.mids[k], start=1):
-                n = len(mid.levels[-1].p)
-                out.append(float(np.mean(self.tones(s[g, :n]) != mid.levels[-1].label)))
+            out.append([self.tones(s[g, : len(mid.levels[-1].p)]) for g, mid in enumerate(self.mids[k], start=1)])
         return out
+
+    def mid_wrong(self, raw: Float[np.ndarray, "K E P"], fixed: Fixed) -> list[float]:
+        """The wrong fraction of every in-between row group (both keys' pixels halfway between them, ``Mid``)."""
+        return [float(np.mean(t != mid.levels[-1].label))
+                for mids, tones in zip(self.mids, self.mid_tones(raw, fixed)) for mid, t in zip(mids, tones)]
+
+    def held_between(self, edits: EditSet) -> RigSolver:
+        """This solver with its in-between rows holding what ``edits`` play there, for a solve that may refine the
+        keys but not move the in-between (``fit._fit``'s polish).
+
+        At full size, each halfway group's guessed pixels (those the two keys paint differently, ``Mid.care``
+        below ``MID_WEIGHT``) take the tone ``edits`` play there and the full ``MID_WEIGHT``; the pixels painted
+        alike keep their painted tone and weight, and the coarse levels are as they were. Everything else (the
+        keys' levels, the log, the G-buffer cache) is this solver's own; this solver is left as it is.
+        """
+        if edits.count == 0 or not any(self.mids):
+            return self
+        fixed, raw, _ = self.start(edits)
+        held = copy.copy(self)
+        held.mids = []
+        for mids, tones in zip(self.mids, self.mid_tones(np.asarray(raw), fixed)):
+            row = []
+            for mid, t in zip(mids, tones):
+                lv = mid.levels[-1]
+                guessed = np.asarray(mid.care[-1]) < MID_WEIGHT
+                label = np.where(guessed, t, lv.label).astype(lv.label.dtype)
+                row.append(mid._replace(levels=[*mid.levels[:-1], dataclasses.replace(lv, label=label)],
+                                        care=[*mid.care[:-1], np.full(len(label), MID_WEIGHT)]))
+            held.mids.append(row)
+        held.blocks = held._blocks(self.buckets)
+        return held
 
     # ------------------------------------------------------------ seeding
     def views(self, k: int, field: np.ndarray) -> list[View]:

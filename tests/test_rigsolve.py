@@ -195,6 +195,32 @@ def test_the_halfway_group_holds_both_keys_pixels_alike_ones_as_painted_the_rest
     assert np.allclose(w, care)
 
 
+def test_held_between_holds_the_rig_s_own_halfway_tones_where_the_keys_paint_differently(two_key_solver):
+    from shadingrig.fit.internal import MID_WEIGHT
+
+    rs, fixed, raw = two_key_solver
+    edits = rs.seeds(rs.no_edits(), 2)
+    before = [np.array(mid.levels[-1].label) for mid in rs.mids[0]]
+    held = rs.held_between(edits)
+    assert held is not rs
+    mid, kept = held.mids[0][0], rs.mids[0][0]
+    guessed = np.asarray(kept.care[-1]) < MID_WEIGHT
+    assert 0 < guessed.sum() < len(guessed)
+    played = rs.mid_tones(raw, fixed)[0][0]
+    # guessed pixels: the seeds' own tones halfway, at the full weight; pixels painted alike: as painted
+    assert np.array_equal(mid.levels[-1].label[guessed], played[guessed])
+    assert np.array_equal(mid.levels[-1].label[~guessed], kept.levels[-1].label[~guessed])
+    assert np.all(mid.care[-1] == MID_WEIGHT)
+    assert np.array_equal(np.asarray(held.blocks[-1][0].weight)[1, : len(guessed)], mid.care[-1])
+    # the seeds get none of the guessed pixels wrong there, and the solver it came from is left as it was
+    wrong_alike = np.mean(played[~guessed] != kept.levels[-1].label[~guessed]) * np.mean(~guessed)
+    assert np.isclose(held.mid_wrong(raw, fixed)[0], wrong_alike)
+    assert all(np.array_equal(m.levels[-1].label, b) for m, b in zip(rs.mids[0], before))
+    assert np.allclose(np.asarray(rs.blocks[-1][0].weight)[1, : len(guessed)], kept.care[-1])
+    # the coarse levels are the solver's own
+    assert all(a is b for a, b in zip(mid.levels[:-1], kept.levels[:-1]))
+
+
 @pytest.mark.slow  # ~2 min of a worker: in CI (CI=true), out of the default run kept under 15 min
 def test_a_key_block_s_jacobian_formed_edit_by_edit_is_autodiff_s(two_key_solver):
     rs, fixed, raw = two_key_solver
