@@ -3,7 +3,8 @@
 Where two keys' paintings (of one camera) paint a pixel alike, the in-between rows take that tone
 (``fit._pyramid.in_between``); where they differ, the paintings do not say when the pixel changes tone.
 This guesses it from how the painter's shapes move. At each key the *edit regions* are where the painting
-differs from the plain toon under that key's light:
+differs from the plain toon under that key's light (with an ``init`` rig's locked edits, which the fit holds
+fixed: ``fit._pyramid.in_between`` hands those tones in):
 
 - needs shadow: painted shadow where the plain toon is lit or highlight;
 - needs light: painted lit or highlight where the plain toon is shadow.

@@ -219,14 +219,20 @@ class LockedEdits:
         return None if self.rig is None else as_params(rig_params(self.rig, light))
 
 
-def locked_field(locked: EditParams | None, level: Level, light: Float[np.ndarray, " 3"], up: str) -> Float[np.ndarray, " N"]:
-    """``Σ B`` of the locked edits at the level's pixels (they stay fixed in the solve)."""
-    if locked is None or len(level.p) == 0:
-        return np.zeros(len(level.p))
+def locked_pushes(locked: EditParams | None, p: Float[np.ndarray, "N 3"], n: Float[np.ndarray, "N 3"],
+                  light: Float[np.ndarray, " 3"], up: str) -> Float[np.ndarray, " N"]:
+    """``Σ B`` of the locked edits at surface points ``p`` with normals ``n`` (0 where none is locked)."""
+    if locked is None or len(p) == 0:
+        return np.zeros(len(p))
     dt = jnp.result_type(float)
-    b = edit_pushes(locked, jnp.asarray(level.p, dt), jnp.asarray(level.n, dt), jnp.asarray(light, dt),
+    b = edit_pushes(locked, jnp.asarray(p, dt), jnp.asarray(n, dt), jnp.asarray(light, dt),
                     jnp.asarray(UP_AXES[up], dt), jnp.asarray(FORWARD_AXES[up], dt), 0.0)  # the hard mask
     return np.asarray(jnp.sum(b, axis=0), dtype=np.float64)
+
+
+def locked_field(locked: EditParams | None, level: Level, light: Float[np.ndarray, " 3"], up: str) -> Float[np.ndarray, " N"]:
+    """``Σ B`` of the locked edits at the level's pixels (they stay fixed in the solve)."""
+    return locked_pushes(locked, level.p, level.n, light, up)
 
 
 # ------------------------------------------------------------------ between neighbouring keys
@@ -292,20 +298,27 @@ def _level_care(level: Level, f: int, guessed: Sequence[np.ndarray]) -> Float[np
 
 
 def in_between(mesh: Mesh, keys: Sequence[KeySpec], neighbours: Sequence[Sequence[tuple[int, float]]], n_levels: int,
-               backend: str, cache: dict, thresholds: tuple[float, float | None]) -> list[list[Mid]]:
+               backend: str, cache: dict, thresholds: tuple[float, float | None], locked: LockedEdits = LockedEdits(),
+               up: str = "Y") -> list[list[Mid]]:
     """Per key, a row group per neighbour: both keys' painted pixels at the light halfway between them
     (``halfway_key``: alike ones with their tone, the rest guessed; ``thresholds``: the toon's ``(τ_s, τ_h)``).
 
-    Keys with no painting of a common camera, or whose halfway key has fewer pyramid levels than the keys
-    (a smaller image), have none towards each other.
+    The guess morphs what each painting changes against the toon the fit starts from: the plain toon with the
+    ``locked`` edits (an ``init`` rig's, which every row group's base field holds), at each key's light and at
+    the halfway light, so a locked edit plays between the keys as the rig plays it. Keys with no painting of a
+    common camera, or whose halfway key has fewer pyramid levels than the keys (a smaller image), have none
+    towards each other.
     """
     lights = [np.asarray(k.light, np.float64) for k in keys]
 
     def plain(painting: Painting, light) -> np.ndarray:
         # cast shadows are not traced here: in_between is only built for toons that cast none
         gb = painting_gbuffer(mesh, painting, 1, backend, None, cache)
-        L = np.asarray(light, np.float64)
-        return np.where(gb.mask, band_tones(gb.normal @ (L / np.linalg.norm(L)), *thresholds), -1)
+        L = np.asarray(light, np.float64) / np.linalg.norm(light)
+        s = gb.normal @ L
+        m = gb.mask
+        s[m] += locked_pushes(locked.at(L), gb.position[m], gb.normal[m], L, up)
+        return np.where(m, band_tones(s, *thresholds), -1)
 
     out: list[list[Mid]] = [[] for _ in keys]
     for k, nb in enumerate(neighbours):

@@ -129,7 +129,7 @@ class RigSolver:
         # under cast shadows every in-between light would need a shadow trace of its own, which the fitter
         # does not make: a toon that casts shadows fits its keys alone
         self.mids: list[list[Mid]] = (in_between(mesh, keys, self.neighbours, self.n_levels, settings.backend, self.cache,
-                                                 (toon.shadow_threshold, toon.highlight_threshold))
+                                                 (toon.shadow_threshold, toon.highlight_threshold), locked, up)
                                       if not cast and len(keys) > 1 else [[] for _ in keys])
         self.buckets = [bucket(max(len(lv[li].p) for lv in self.levels)) for li in range(self.n_levels)]
         self.data: list[KeyData] = self._keys_at_levels(self.buckets)  # [level]: every key's own group (leading K)

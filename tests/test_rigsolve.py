@@ -195,6 +195,25 @@ def test_the_halfway_group_holds_both_keys_pixels_alike_ones_as_painted_the_rest
     assert np.allclose(w, care)
 
 
+def test_the_halfway_guess_plays_locked_edits_as_the_rig_does():
+    """Paintings made by a rig whose edits are all locked: each key's painting is the locked edits' toon, so
+    nothing is left to morph, and the halfway rows' guessed pixels must be that rig's tones at the halfway light
+    (measured before the guess knew of locked edits: 85 % of them)."""
+    from shadingrig.fit.internal import MID_WEIGHT, LockedEdits
+    from shadingrig.render import render_tones
+
+    case = model_case(1, size=64, edits=2, keys=2)
+    init = case.truth.replace(edits=tuple(e.replace(locked=True) for e in case.truth.edits))
+    rs = RigSolver(case.mesh, case.keys, case.toon, locked=LockedEdits.of(init))
+    mid = rs.mids[0][0]
+    lv = mid.levels[-1]
+    _, flat, _ = lv.index[0]
+    played = render_tones(case.truth, lv.gbufs[0], mid.light, case.keys[0].paintings[0].camera).ravel()[flat]
+    guessed = np.asarray(mid.care[-1]) < MID_WEIGHT
+    assert guessed.sum() >= 20  # the locked edits move between the keys: the keys paint those pixels differently
+    assert np.array_equal(lv.label[guessed], played[guessed])
+
+
 def test_held_between_holds_the_rig_s_own_halfway_tones_where_the_keys_paint_differently(two_key_solver):
     from shadingrig.fit.internal import MID_WEIGHT
 
