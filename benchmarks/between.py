@@ -117,6 +117,16 @@ def job_of(name: str, case, keys=None) -> dict:
     }
 
 
+def check_commit(commit: str, flag: str) -> None:
+    """Exit with a message (status 1) unless ``commit`` names a commit of this repository and holds a ``pyproject.toml``."""
+    ok = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet", f"{commit}^{{commit}}"],
+                        capture_output=True).returncode == 0
+    if not ok:
+        sys.exit(f"{flag} {commit}: not a commit of {ROOT} (give a hash or ref that `git log` shows, or leave the flag out)")
+    if subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{commit}:pyproject.toml"], capture_output=True).returncode:
+        sys.exit(f"{flag} {commit}: that commit has no pyproject.toml to lay its package out by (give a later commit)")
+
+
 def package_from_commit(commit: str, dest: Path) -> Path:
     """``commit``'s sources laid out as an importable ``shadingrig`` package under ``dest``; returns the folder
     to put first on ``sys.path``. The layout is the commit's own ``[tool.setuptools.package-dir]``."""
@@ -458,6 +468,10 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if (a.reuse or a.no_fit) and not a.keep:
         ap.error("--reuse and --no-fit need --keep DIR")
+    if not a.no_old:
+        check_commit(a.old_commit, "--old-commit")
+    if a.new_commit:
+        check_commit(a.new_commit, "--new-commit")
     n_model = n_drawn = 2 if a.quick else a.cases
     n_keys = 0 if a.no_loo else 1 if a.quick else max(1, math.ceil(a.cases / 3))
 

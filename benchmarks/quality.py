@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from between import Fitter, job_of, load_rig, package_from_commit  # noqa: E402
+from between import Fitter, check_commit, job_of, load_rig, package_from_commit  # noqa: E402
 
 GOALS = {"model_median": 0.98, "model_worst": 0.95, "boundary_px": 0.75, "drawn": 0.92}
 
@@ -71,6 +71,8 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", default=None, help="folder for the jobs, the workers' JSON and logs (default: a temporary one)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
+    if not a.no_old:
+        check_commit(a.old_commit, "--old-commit")
 
     t_all = time.perf_counter()
     tmp = Path(a.keep) if a.keep else Path(tempfile.mkdtemp(prefix="shadingrig-quality-"))
