@@ -108,8 +108,11 @@ def trace(mesh: Mesh, origins: Float[np.ndarray, "N 3"], directions: Float[np.nd
         valid = pi.is_valid()
         dr.eval(valid, pi.prim_index, pi.prim_uv)
         ok = np.array(valid, dtype=bool)
-        face = np.where(ok, np.array(pi.prim_index, dtype=np.int64), -1)
-        uv = np.where(ok[:, None], np.array(pi.prim_uv, dtype=np.float64).T, 0.0)
+        # a miss's index and uv are whatever Dr.Jit left there: read only the hits' (casting the rest warns)
+        face = np.full(n, -1, np.int64)
+        face[ok] = np.asarray(pi.prim_index)[ok]
+        uv = np.zeros((n, 2))
+        uv[ok] = np.asarray(pi.prim_uv).T[ok]
     hit = face >= 0
     bary = np.zeros((n, 3))
     bary[hit, 1:] = uv[hit]
