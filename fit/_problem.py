@@ -77,7 +77,13 @@ class FitSettings:
 
 @dataclass
 class KeyRecord:
-    """What the fit did at one key (times in seconds)."""
+    """What the fit did at one key (times in seconds).
+
+    ``stages``: one dict per stage run (``level``, ``edits``, ``margin``, ``steps``, ``cost``, ``wrong_px``,
+    ``wrong_fraction``: the keys' wrong fraction plus half the in-between rows', ``seconds``, ``in_between``:
+    ``"painted"``, or ``"held"`` for the polish, whose in-between rows hold the rig's own halfway tones, so that
+    its wrong fraction does not compare with the others').
+    """
 
     name: str
     light: np.ndarray

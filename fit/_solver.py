@@ -142,6 +142,7 @@ class RigSolver:
         self.tau_s = toon.shadow_threshold
         self.tau_h = toon.highlight_threshold
         self.log = SolveLog()
+        self.held = False  # True for ``held_between``'s copy
 
     def _keys_at_levels(self, buckets: Sequence[int]) -> list[KeyData]:
         locked = [self.locked.at(L) for L in self.lights]
@@ -261,6 +262,7 @@ class RigSolver:
             return self
         fixed, raw, _ = self.start(edits)
         held = copy.copy(self)
+        held.held = True
         held.mids = []
         for mids, tones in zip(self.mids, self.mid_tones(np.asarray(raw), fixed)):
             row = []
@@ -477,7 +479,10 @@ class RigSolver:
         return edits.with_values(self.values(best_raw, fixed, e))
 
     def _record(self, st: Stage, level: int, e: int, swept: dict[str, Any], score: float) -> None:
+        # "in_between": what the in-between rows scored against: the paintings and the guess, or (the polish)
+        # the rig's own halfway tones, which it starts right on; the two stages' wrong fractions do not compare
         info = {"key": ", ".join(k.name for k in self.keys), "level": level, "edits": e, "margin": st.margin,
+                "in_between": "held" if self.held else "painted",
                 "steps": swept["steps"], "cost": swept["cost"], "wrong_px": int(round(score * float(np.mean(self.n_full)))),
                 "wrong_fraction": round(score, 6), "seconds": round(swept["seconds"], 3)}
         self.log.stages.append(info)

@@ -426,6 +426,20 @@ def test_multi_key_fits_follow_the_model(quick_model):
         check_multi_key_rig(out.rig, np.asarray([k.light for k in case.keys]), case.mesh)
 
 
+@pytest.mark.xdist_group("quick_model")  # one worker fits the quick cases once
+def test_a_multi_key_fit_ends_with_the_polish_and_its_record_says_what_that_stage_scored_against(quick_model):
+    from shadingrig.fit.internal import RigSolver
+
+    for case, out, _ in quick_model.values():
+        stages = out.records[0].stages
+        if len(case.keys) < 2:
+            assert all(st["in_between"] == "painted" for st in stages)  # no in-between rows to hold
+            continue
+        assert stages[-1]["in_between"] == "held" and stages[-1]["level"] == stages[-2]["level"]
+        assert all(st["in_between"] == "painted" for st in stages[:-1])
+        assert RigSolver(case.mesh, case.keys, case.toon).held is False
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("kind, seed", [("model", s) for s in SWEEP_MODEL] + [("drawn", s) for s in SWEEP_DRAWN])
 def test_quality_sweep_case_clears_its_floor(kind, seed):
