@@ -151,22 +151,23 @@ class RigSolver:
                 for li in range(self.n_levels)]
 
     def _blocks(self, buckets: Sequence[int]) -> list[list[KeyData]]:
-        out = []
-        for li in range(self.n_levels):
-            row = []
-            for k in range(self.n_keys):
-                groups = [group_of(self.data[li], k)]
-                for mid in self.mids[k]:
-                    lvl = mid.levels[li]
-                    base = locked_field(self.locked.at(mid.light), lvl, mid.light, self.up)
-                    groups.append(key_data(lvl, mid.light, self.up, base, buckets[li], care=mid.care[li]))
-                # 2^k or 1.5·2^k groups (1, 2, 3, 4, 6, 8, …), padded with weightless copies: few block shapes
-                # to compile, at most a third of a block's rows weightless (a power of two wasted up to half)
-                pad = groups[0]._replace(weight=jnp.zeros_like(groups[0].weight))
-                groups += [pad] * (bucket(len(groups), floor=1) - len(groups))
-                row.append(stack_groups(groups))
-            out.append(row)
-        return out
+        return [self._level_blocks(li, buckets[li]) for li in range(self.n_levels)]
+
+    def _level_blocks(self, li: int, nb: int) -> list[KeyData]:
+        """Every key's block at pyramid level ``li`` (pixel bucket ``nb``): its own group, then its in-between ones."""
+        row = []
+        for k in range(self.n_keys):
+            groups = [group_of(self.data[li], k)]
+            for mid in self.mids[k]:
+                lvl = mid.levels[li]
+                base = locked_field(self.locked.at(mid.light), lvl, mid.light, self.up)
+                groups.append(key_data(lvl, mid.light, self.up, base, nb, care=mid.care[li]))
+            # 2^k or 1.5·2^k groups (1, 2, 3, 4, 6, 8, …), padded with weightless copies: few block shapes
+            # to compile, at most a third of a block's rows weightless (a power of two wasted up to half)
+            pad = groups[0]._replace(weight=jnp.zeros_like(groups[0].weight))
+            groups += [pad] * (bucket(len(groups), floor=1) - len(groups))
+            row.append(stack_groups(groups))
+        return row
 
     # ------------------------------------------------------------ edits <-> the solve's arrays
     def no_edits(self) -> EditSet:
@@ -273,7 +274,8 @@ class RigSolver:
                 row.append(mid._replace(levels=[*mid.levels[:-1], dataclasses.replace(lv, label=label)],
                                         care=[*mid.care[:-1], np.full(len(label), MID_WEIGHT)]))
             held.mids.append(row)
-        held.blocks = held._blocks(self.buckets)
+        last = self.n_levels - 1  # only the full-size rows change: the coarse blocks are this solver's own
+        held.blocks = [*self.blocks[:last], held._level_blocks(last, self.buckets[last])]
         return held
 
     # ------------------------------------------------------------ seeding

@@ -238,6 +238,7 @@ def test_held_between_holds_the_rig_s_own_halfway_tones_where_the_keys_paint_dif
     assert np.allclose(np.asarray(rs.blocks[-1][0].weight)[1, : len(guessed)], kept.care[-1])
     # the coarse levels are the solver's own
     assert all(a is b for a, b in zip(mid.levels[:-1], kept.levels[:-1]))
+    assert all(a is b for a, b in zip(held.blocks[:-1], rs.blocks[:-1])) and held.blocks[-1] is not rs.blocks[-1]
 
 
 @pytest.mark.slow  # ~2 min of a worker: in CI (CI=true), out of the default run kept under 15 min
