@@ -199,3 +199,46 @@ def test_the_stroke_at_128_keeps_its_pixels_between_the_keys():
     bc = suzanne_stroke_case(size=SWEEP_SIZE)
     kept = kept_along(fit(bc), bc, 17)
     assert float(kept.min()) >= FLOOR_STROKE, np.round(kept, 2).tolist()
+
+
+# ------------------------------------------------------------------ the ceiling's oracles (benchmarks/between_ceiling.py)
+def _ceiling():
+    import importlib
+    import sys
+    from pathlib import Path
+
+    bench = str(Path(__file__).resolve().parents[1] / "benchmarks")
+    if bench not in sys.path:
+        sys.path.insert(0, bench)  # between_ceiling imports between as a sibling, as it does run as a script
+    return importlib.import_module("between_ceiling")
+
+
+def test_the_ceiling_s_halfway_oracle_holds_the_truth_at_every_pixel_and_none_means_no_rows():
+    """What docs/fitter.md reads from ``--halfway truth`` / ``none`` is what they make: the solver's halfway rows
+    hold the truth's tones at the halfway light on every pixel both keys paint (none a guess, each at the weight of
+    a pixel painted alike), or there are no such rows."""
+    from shadingrig.fit.internal import RigSolver
+    from shadingrig.fit._pyramid import MID_WEIGHT
+
+    bc_mod = _ceiling()
+    bc = moving_model_case(0, 64)
+    c = bc.case
+    truth_half = bc.truth_at(0.5)
+    made = RigSolver(c.mesh, c.keys, c.toon)
+    with bc_mod.halfway_rows("truth", truth_half):
+        oracle = RigSolver(c.mesh, c.keys, c.toon)
+    with bc_mod.halfway_rows("none", truth_half):
+        none = RigSolver(c.mesh, c.keys, c.toon)
+    assert none.mids == [[], []]
+    assert [len(m) for m in oracle.mids] == [len(m) for m in made.mids] == [1, 1]
+    painted = (paintings(bc)[0] >= 0) & (paintings(bc)[1] >= 0)
+    for mids_o, mids_m in zip(oracle.mids, made.mids):
+        o, m = mids_o[0], mids_m[0]
+        lv = o.levels[-1]
+        (_, flat, (h, w)), = lv.index
+        assert len(flat) == int(painted.sum())  # the same pixels as the fitter's own rows
+        np.testing.assert_array_equal(lv.label, truth_half.ravel()[flat])
+        np.testing.assert_array_equal(o.care[-1], MID_WEIGHT)
+        # the fitter's own rows guess somewhere (the keys paint this case differently) and differ from the truth there
+        assert (m.care[-1] < MID_WEIGHT).any() and (m.levels[-1].label != lv.label).any()
+        np.testing.assert_allclose(o.light, bc.light(0.5), atol=1e-9)
