@@ -272,12 +272,14 @@ def fit_summary_lines(summary: dict) -> list[str]:
     pairs = summary.get("stability") or []
     if pairs:
         lights = pairs[0]["lights"]
-        lines.append(f"between keys (pixels whose tone changes more than once over {lights} lights):")
+        lines.append(f"between keys (pixels whose tone changes more than once over {lights} lights; a key painted at"
+                     " a pair's halfway light pins what plays between its keys):")
         width = max(len(f"{p['a']} → {p['b']}") for p in pairs)
         for p in pairs:
             name = f"{p['a']} → {p['b']}"
             flag = "  (the rig flickers: see the report)" if flagged(p["rig"], p["plain"]) else ""
-            lines.append(f"  {name:<{width}}  rig {100 * p['rig']:.2f} %  plain {100 * p['plain']:.2f} %{flag}")
+            lines.append(f"  {name:<{width}}  rig {100 * p['rig']:.2f} %  plain {100 * p['plain']:.2f} %"
+                         f"  halfway light {json.dumps(p['halfway_light'])}{flag}")
     loo = summary.get("loo")
     if loo:
         lines.append("leave-one-key-out (refit without the key, scored at its light):")

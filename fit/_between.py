@@ -27,7 +27,7 @@ from shadingrig.render import GBuffer, gbuffer, render_tones
 from shadingrig.rigs import Mesh, Rig
 
 from ._fit import KeySpec
-from ._report import PairReport
+from ._report import PairReport, light_row
 from ._sweep import angle_deg, flicker, neighbour_pairs, slerp, stability, sweep_ts
 
 STRIP_COUNT = 5
@@ -119,14 +119,15 @@ def _pair_report(show: Rig, mesh: Mesh, ka: KeySpec, kb: KeySpec, gb: GBuffer, b
         rig=rig_strip, plain=plain_strip, ends=ends, end_labels=(f"{ka.name} painted", label_b),
         ends_painted=(True, painted_b), mesh_mask=np.asarray(gb.mask, bool), sweep_lights=int(lights),
         stability=stability(rig_sweep), plain_stability=stability(plain_sweep),
-        flicker=flicker(rig_sweep), middle=rig_sweep[len(rig_sweep) // 2],
+        flicker=flicker(rig_sweep), middle=rig_sweep[len(rig_sweep) // 2], halfway_light=slerp(la, lb, 0.5),
     )
 
 
 def stability_rows(pairs: Sequence[PairReport]) -> list[dict[str, Any]]:
-    """The pairs' figures, JSON-ready: ``a``, ``b``, ``camera``, ``angle_deg``, ``lights``, ``rig``, ``plain``."""
+    """The pairs' figures, JSON-ready: ``a``, ``b``, ``camera``, ``angle_deg``, ``lights``, ``rig``, ``plain``,
+    ``halfway_light``."""
     return [
         {"a": p.a, "b": p.b, "camera": p.camera, "angle_deg": round(p.angle_deg, 3), "lights": p.sweep_lights,
-         "rig": round(p.stability, 6), "plain": round(p.plain_stability, 6)}
+         "rig": round(p.stability, 6), "plain": round(p.plain_stability, 6), "halfway_light": light_row(p.halfway_light)}
         for p in pairs
     ]

@@ -155,6 +155,8 @@ class PairReport:
       ``stability``, ``plain_stability``: :func:`fit._sweep.stability` of the rig and
       of the plain toon on it; ``flicker``: bool ``(H, W)``, the rig's pixels whose tone
       changes more than once there; ``middle``: the rig's tones at the middle light.
+    - ``halfway_light``: the unit light halfway between the keys' (rig space): a key painted there gives the
+      fit what the two paintings do not say about the lights between them (docs/report.md, "Between keys").
     """
 
     a: str
@@ -173,6 +175,7 @@ class PairReport:
     plain_stability: float
     flicker: Bool[np.ndarray, "H W"]
     middle: Int[np.ndarray, "H W"]
+    halfway_light: Float[np.ndarray, " 3"]
 
 
 # --------------------------------------------------------------------------- images
@@ -825,11 +828,18 @@ def _pair_section(pair: PairReport, stem: str, pngs: Mapping[str, bytes], sizes:
         f'<tr><th>plain toon: the same</th><td class="num">{e(_percent(pair.plain_stability))}</td></tr>'
         f'<tr><th>lights in the sweep</th><td class="num">{pair.sweep_lights} (ends included)</td></tr>'
         f'<tr><th>angle between the keys</th><td class="num">{pair.angle_deg:.1f}°</td></tr>'
+        f'<tr><th>the light halfway (paint a key there to pin what plays between)</th>'
+        f'<td class="num">{e(json.dumps(light_row(pair.halfway_light)))}</td></tr>'
     )
     return (
         f'<section class="pair" id="pair-{e(stem)}"><h3>{e(title)}</h3>{strip}'
         f'<div class="row">{flick}<table><tbody>{rows}</tbody></table></div></section>'
     )
+
+
+def light_row(light: Float[np.ndarray, " 3"]) -> list[float]:
+    """A light as a job file's keyframe takes it: ``[x, y, z]``, four decimals (the summary and the report)."""
+    return [round(float(x), 4) for x in np.asarray(light, np.float64).reshape(3)]
 
 
 def _loo_table(loo: Sequence[Mapping[str, Any]]) -> str:

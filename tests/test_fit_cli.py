@@ -394,6 +394,7 @@ def test_three_keys_summary_carries_leave_one_out_and_stability(three):
     for s in summary["stability"]:
         assert s["lights"] == 17 and s["camera"] == s["a"]
         assert s["plain"] == 0.0 and 0.0 <= s["rig"] <= 1.0
+        np.testing.assert_allclose(s["halfway_light"], slerp(KEY_LIGHTS[s["a"]], KEY_LIGHTS[s["b"]], 0.5), atol=5e-5)
     # the report: one strip per neighbouring pair, beside the page and inlined, of the strip's size
     page = (out / "report.html").read_text(encoding="utf-8")
     for s in summary["stability"]:
@@ -413,9 +414,13 @@ def test_three_keys_prints_the_figures_and_says_when_loo_runs(three):
     assert r.exit_code == 0, (r.output, r.exception)
     out = r.stdout.splitlines()
     assert [line.split(":")[0] for line in out[:3]] == list(KEY_NAMES)
-    assert out[3] == "between keys (pixels whose tone changes more than once over 17 lights):"
+    assert out[3] == ("between keys (pixels whose tone changes more than once over 17 lights; a key painted at a pair's"
+                      " halfway light pins what plays between its keys):")
     assert out[4].split()[:3] == ["key_a", "→", "key_b"] and out[5].split()[:3] == ["key_b", "→", "key_c"]
     assert "plain 0.00 %" in out[4]
+    for line, (a, b) in zip(out[4:6], (("key_a", "key_b"), ("key_b", "key_c"))):
+        printed = json.loads(line.split("halfway light ")[1].split("  ")[0])  # pasteable as a keyframe's "light"
+        np.testing.assert_allclose(printed, slerp(KEY_LIGHTS[a], KEY_LIGHTS[b], 0.5), atol=5e-5)
     i = out.index("leave-one-key-out (refit without the key, scored at its light):")
     assert [line.split()[0] for line in out[i + 1 : i + 4]] == list(KEY_NAMES)
     assert "(fit 1.000)" in out[i + 1]

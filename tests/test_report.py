@@ -246,7 +246,7 @@ def _pair(a: str, b: str, stability: float = 0.0125, plain_stability: float = 0.
         a=a, b=b, camera=a, angle_deg=41.5, ts=ts, rig=np.array(rig), plain=np.array(plain),
         ends=(painted_a, painted_b, plain[0], plain[-1]), end_labels=(f"{a} painted", f"{b} painted"),
         ends_painted=(True, True), mesh_mask=mesh, sweep_lights=17, stability=stability,
-        plain_stability=plain_stability, flicker=fl, middle=rig[2],
+        plain_stability=plain_stability, flicker=fl, middle=rig[2], halfway_light=np.array([0.0, 0.6, 0.8]),
     )
 
 
@@ -330,6 +330,7 @@ def test_report_shows_every_pair_and_the_leave_one_out_table(tmp_path: Path):
     text = " ".join(parser.text)
     assert "Between keys" in text and "Leave one key out" in text
     assert "1.25 %" in text and "0.00 %" in text and "0.10 %" in text  # each pair's figures
+    assert text.count("[0.0, 0.6, 0.8]") == len(pairs)  # each pair's halfway light, as a keyframe's "light" takes it
     assert "camera of painting key_a, the first painting of key key_a" in text  # which camera, said in the caption
     for k, iou in (("key_a", "0.512"), ("key_b", "0.734"), ("key_c", "0.846")):
         assert k in text and iou in text
@@ -388,8 +389,17 @@ def test_between_keys_renders_the_rig_along_the_sweep(tmp_path: Path):
     assert p01.plain_stability == 0.0 and p12.plain_stability == 0.0
     assert p01.sweep_lights == 17
     assert p01.angle_deg == pytest.approx(np.degrees(np.arccos(lights[0] @ lights[1])))
+    # the light halfway: on the great circle, as far from both keys (here the middle key's light, k0 → k1's
+    # halfway is between k0 and k1)
+    for p, (la, lb) in ((p01, (lights[0], lights[1])), (p12, (lights[1], lights[2]))):
+        h = p.halfway_light
+        assert np.linalg.norm(h) == pytest.approx(1.0)
+        assert np.degrees(np.arccos(np.clip(h @ la, -1, 1))) == pytest.approx(p.angle_deg / 2, abs=1e-6)
+        assert np.degrees(np.arccos(np.clip(h @ lb, -1, 1))) == pytest.approx(p.angle_deg / 2, abs=1e-6)
+        assert abs(np.linalg.det(np.stack([la, lb, h]))) < 1e-9
     rows = stability_rows(pairs)
     assert [(r["a"], r["b"], r["lights"]) for r in rows] == [("k0", "k1", 17), ("k1", "k2", 17)]
+    np.testing.assert_allclose(rows[1]["halfway_light"], p12.halfway_light, atol=5e-5)
     assert rows[0]["rig"] == pytest.approx(p01.stability, abs=1e-6)
     # a rig driven by frame has nothing between light keys; one key has no pairs
     assert between_keys(rig.replace(drive="frame"), mesh, keys) == []
