@@ -1,7 +1,7 @@
 """How much of the look between two keys the keys pin down: fits from the seeds against fits started near the truth.
 
     python benchmarks/between_ceiling.py [--cases 8] [--size 128] [--spoil DEG,SIZE,ROT ...]
-        [--halfway painted|none|truth] [--couple FACTOR] [--paint-halfway] [--json OUT.json]
+        [--halfway painted|none|truth] [--couple FACTOR] [--paint-halfway] [--max-edits N|truth] [--json OUT.json]
 
 On ``benchmarks/between.py``'s model-made cases (``moving_model_case``: edits
 that move between two keys, the truth's parameters linear in ``t``), each case
@@ -31,7 +31,8 @@ halfway light on every pixel, at the weight of pixels painted alike.
 ``--paint-halfway`` gives each case a third key, at ``t = 0.5``, painted
 with the truth there (what a TD who paints one more key gives the fitter);
 ``t = 0.5`` is then a key, and ``t = 0.25`` and ``0.75`` lie halfway between
-keys.
+keys. ``--max-edits truth`` lets each fit have as many edits as the true rig
+(default: ``benchmarks/between.py``'s ``MAX_EDITS``).
 """
 
 from __future__ import annotations
@@ -106,12 +107,15 @@ def main(argv=None) -> int:
                     help="the in-between rows: as the fitter makes them (default), none, or the truth's tones (an oracle)")
     ap.add_argument("--couple", type=float, default=1.0, help="every stage's coupling between keys times this (default 1)")
     ap.add_argument("--paint-halfway", action="store_true", help="a third key at t = 0.5, painted with the truth there")
+    ap.add_argument("--max-edits", default=str(MAX_EDITS), help=f"edits a fit may use, or 'truth': as many as the true rig (default {MAX_EDITS})")
     ap.add_argument("--json", help="write the rows here too")
     a = ap.parse_args(argv)
     if a.cases < 1 or a.size < 16:
         ap.error(f"--cases must be ≥ 1 and --size ≥ 16 (pixels a side), not {a.cases} and {a.size}")
     if not (a.couple >= 0 and np.isfinite(a.couple)):
         ap.error(f"--couple is a factor ≥ 0, not {a.couple}")
+    if a.max_edits != "truth" and not (a.max_edits.isdigit() and int(a.max_edits) >= 1):
+        ap.error(f"--max-edits wants a whole number ≥ 1 or 'truth', not {a.max_edits!r}")
     if a.paint_halfway and a.halfway == "truth":
         ap.error("--paint-halfway and --halfway truth both give the fit the truth at t = 0.5: use one")
     spoils = a.spoil or [(4.0, 1.1, 5.0)]
@@ -120,13 +124,13 @@ def main(argv=None) -> int:
     from shadingrig.fit.internal import DEFAULT_SCHEDULE, moving_model_case, spoiled
 
     schedule = tuple(dataclasses.replace(st, couple=st.couple * a.couple) for st in DEFAULT_SCHEDULE)
-    settings = FitSettings(max_edits=MAX_EDITS, schedule=schedule)
+    settings = FitSettings(max_edits=MAX_EDITS if a.max_edits == "truth" else int(a.max_edits), schedule=schedule)
     load = os.getloadavg()[0]
     print(f"between-keys ceiling at {a.size}²: {a.cases} model-made cases, fits from the seeds and from the truth spoiled by "
           + "; ".join(f"{d:g}° / size ×{s:g} / rotation {r:+g}°" for d, s, r in spoils)
           + f"; in-between rows {a.halfway}; coupling ×{a.couple:g}"
           + ("; a third key painted at t = 0.5" if a.paint_halfway else "")
-          + f"; max_edits {MAX_EDITS}; load average at start {load:.1f}\n")
+          + f"; max_edits {a.max_edits if a.max_edits == 'truth' else settings.max_edits}; load average at start {load:.1f}\n")
     cols = ["seeds"] + [f"spoil {d:g},{s:g},{r:g}" for d, s, r in spoils]
     print(f"{'case':34s} " + " ".join(f"{c:>30s}" for c in cols))
     print(f"{'':34s} " + " ".join(f"{'keys  t=.25  .50  .75   E    s':>30s}" for _ in cols))
@@ -137,13 +141,14 @@ def main(argv=None) -> int:
         scene = Scene(case, bc.camera)
         truths = {t: bc.truth_at(t) for t in HELD_OUT}  # one render each, for every column
         keys = with_halfway_key(bc) if a.paint_halfway else case.keys
+        case_settings = dataclasses.replace(settings, max_edits=len(case.truth.edits)) if a.max_edits == "truth" else settings
         row = {"case": case.name, "truth_edits": len(case.truth.edits), "fits": {}}
         cells = []
         for col, spoil in zip(cols, [None] + spoils):
             init = None if spoil is None else spoiled(case.truth, *spoil)
             t0 = time.perf_counter()
             with halfway_rows(a.halfway, truths[0.5]):
-                rig = fit_rig(case.mesh, keys, case.toon, settings=settings, init=init).rig
+                rig = fit_rig(case.mesh, keys, case.toon, settings=case_settings, init=init).rig
             secs = time.perf_counter() - t0
             held = [scene.iou(scene.rig_tones(rig, bc.light(t)), truths[t]) for t in HELD_OUT]
             fit = {"keys": key_iou(scene, rig), "held_out": held, "worst": min(held), "edits": len(rig.edits), "seconds": secs}
@@ -166,7 +171,7 @@ def main(argv=None) -> int:
         tmp = a.json + ".part"
         with open(tmp, "w") as fh:
             json.dump({"size": a.size, "spoils": spoils, "halfway": a.halfway, "couple": a.couple,
-                       "paint_halfway": a.paint_halfway, "rows": rows}, fh, indent=1)
+                       "paint_halfway": a.paint_halfway, "max_edits": a.max_edits, "rows": rows}, fh, indent=1)
         os.replace(tmp, a.json)
     return 0
 

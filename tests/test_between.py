@@ -39,9 +39,9 @@ CASE_FLOOR = 0.75
 """Floors of the held-out sweep (per case the worst of ``HELD_OUT``), over ``SWEEP_SEEDS`` of each kind: the
 median at ``SWEEP_MEDIAN``, every case at ``CASE_FLOOR``. Drawn: issue 9's suite floor (median ≥ 0.85);
 model-made: a regression floor, not the issue's 0.93, which the fitter does not reach (docs/fitter.md, "What
-limits the look between keys today"). benchmarks/between.py, 2026-12-23 at c0546d1, 128², seeds 0..7:
-model-made 0.858 0.879 0.875 0.889 0.898 0.790 0.865 0.835 (median 0.870), drawn 0.844 0.858 0.967 0.839 0.931
-0.976 0.921 0.900 (median 0.910); the stroke keeps ≥ 0.81 of its pixels. One case moves by ±0.03–0.1 with any
+limits the look between keys today"). benchmarks/between.py, 2026-12-24 at 0b09ebf, 128², seeds 0..7:
+model-made 0.852 0.875 0.875 0.913 0.906 0.837 0.868 0.834 (median 0.871), drawn 0.844 0.860 0.967 0.810 0.925
+0.976 0.926 0.918 (median 0.921); the stroke keeps ≥ 0.81 of its pixels. One case moves by ±0.03–0.1 with any
 change of the fitter or the CPU, so a floor on one case is either loose or flaky; the median of eight is
 neither."""
 SWEEP_SEEDS, SWEEP_SIZE = range(8), 128
