@@ -59,8 +59,10 @@ MERGE_ROUNDS = 3
 """Pairs of similar edits tried for merging at most."""
 MERGE_SLACK = 0.0005
 """A merge is kept if the rig's wrong fraction grows by at most this much: one edit fewer is worth it."""
-POLISH_STEPS = 30
-"""LM steps of the polish: the schedule's last stage once more, uncoupled, with the in-between held (``_polish``)."""
+POLISH_STEPS = 50
+"""LM steps of the polish per key: the schedule's last stage once more, uncoupled, with the in-between held
+(``_polish``). Measured as "30" until 24 December 2026, when a full-size stage's working-set rounds of 25 steps
+(``fit._solver.WORKING_SET_STEPS``) ran it as 50; the rounds now end at a stage's own budget."""
 
 
 def fit_rig(

@@ -432,10 +432,11 @@ class RigSolver:
         if level < self.n_levels - 1 or not self.uses_working_set(k):
             return run_stage(raw_k, fixed_k, data, coupling, st, self.free, self.tau_s, self.tau_h)
         # the pixels near a threshold move as the edits do: re-choose them every few steps
+        # rounds of WORKING_SET_STEPS, the last one what is left: a stage never runs more than its max_steps
         rounds = max(1, math.ceil(st.max_steps / WORKING_SET_STEPS))
-        part = dataclasses.replace(st, max_steps=WORKING_SET_STEPS)
         steps, secs = 0, 0.0
-        for _ in range(rounds):
+        for r in range(rounds):
+            part = dataclasses.replace(st, max_steps=min(WORKING_SET_STEPS, st.max_steps - r * WORKING_SET_STEPS))
             s = block_hard_field(raw_k, fixed_k, data, self.free, self.tau_h is not None)
             res = run_stage(raw_k, fixed_k, self.working_set(data, s, k), coupling, part, self.free, self.tau_s, self.tau_h)
             steps, secs = steps + res.steps, secs + res.seconds

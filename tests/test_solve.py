@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -54,6 +56,19 @@ def test_working_set_is_the_quarter_nearest_the_threshold_and_keeps_the_cost(sol
     part = _cost(rs, raw, fixed, ws, coupling, margin)
     assert full > 0
     assert part == pytest.approx(full, rel=1e-4)
+
+
+def test_a_full_size_stage_on_the_working_set_runs_no_more_steps_than_its_budget(solver_and_start):
+    """The working set is chosen again every WORKING_SET_STEPS (25) steps; a budget that is not a multiple of it
+    ends inside the last round (27 steps: 25 + 2, not two rounds of 25). From the seeds the full-size stage does
+    not converge that soon, so the budget is what stops it."""
+    from shadingrig.fit.internal import DEFAULT_SCHEDULE
+
+    rs, fixed, raw, _, _ = solver_and_start
+    level = rs.n_levels - 1
+    st = dataclasses.replace(DEFAULT_SCHEDULE[-1], max_steps=27)
+    res = rs.run_block(np.array(raw), fixed, 0, st, level)
+    assert not res.converged and res.steps == 27
 
 
 @pytest.mark.slow  # ~2 min of a worker: in CI (CI=true), out of the default run kept under 15 min
