@@ -266,7 +266,12 @@ def edit_card_lines(cards: list) -> list[str]:
 def fit_summary_lines(summary: dict) -> list[str]:
     """What ``shadingrig fit`` prints: per key, between neighbouring keys, leave-one-key-out, the files."""
     lines = [f"{k['name']}: IoU {k['iou']:.3f}  accuracy {k['accuracy']:.4f}  boundary {k['boundary_px']:.2f} px"
-             for k in summary["keys"]]
+             + ("" if k["ok"] else f"  (below min_iou {summary['min_iou']:g})") for k in summary["keys"]]
+    low = [k for k in summary["keys"] if not k["ok"]]
+    if low:
+        lines.append(f"not ok: {len(low)} of {len(summary['keys'])} keys below min_iou {summary['min_iou']:g} (the job's"
+                     " fit.min_iou, or --min-iou); the report's difference images show where. A key with little"
+                     " shadow loses much IoU to a few pixels: its accuracy is the share of pixels right")
     from shadingrig.fit.internal import flagged
 
     pairs = summary.get("stability") or []

@@ -318,7 +318,7 @@ def run_job(
     if p.unpainted:
         notices.warn(unpainted_warning(p.job))
         if not allow_unpainted:
-            return unpainted_summary(p.rig_name, notices, time.perf_counter() - t_start)
+            return unpainted_summary(p.rig_name, notices, time.perf_counter() - t_start, p.threshold)
 
     # fit_rig is looked up here, in this module, when the job runs: tests put a stand-in solve in its place
     outcome = fit_rig(p.mesh, p.keys, p.job.toon, up=p.job.up, settings=p.settings, init=p.init, name=p.rig_name,
@@ -374,7 +374,8 @@ def write_fit(p: PreparedJob, f: JudgedFit, notices: Notices, fit_seconds: float
     report_path = write_report(p.out, f.reports, table, pairs=f.pairs, loo=f.loo_rows, cards=f.cards,
                                between_note=between_note(f.pairs, p.keys, rig), viewer=report_viewer(rig, p.mesh, p.job))
     summary = {
-        "name": p.rig_name, "ok": all(r["ok"] for r in f.key_rows), "unpainted": p.unpainted, "keys": f.key_rows,
+        "name": p.rig_name, "ok": all(r["ok"] for r in f.key_rows), "min_iou": p.threshold, "unpainted": p.unpainted,
+        "keys": f.key_rows,
         "edits": len(rig.edits), "edit_cards": [card_record(c) for c in f.cards], "stability": stability_rows(f.pairs),
         "loo": f.loo_rows, "warnings": notices.warnings, "notes": notices.notes,
         "earlier": None if earlier is None else str(earlier), "seconds": round(time.perf_counter() - t_start, 3),
@@ -456,9 +457,9 @@ def min_iou_of(job: Job, min_iou: float | None) -> float:
     return threshold
 
 
-def unpainted_summary(rig_name: str, notices: Notices, seconds: float) -> dict[str, Any]:
+def unpainted_summary(rig_name: str, notices: Notices, seconds: float, min_iou: float) -> dict[str, Any]:
     """The summary of a job not fitted because nothing is painted (``allow_unpainted=False``): nothing written."""
-    return {"name": rig_name, "ok": False, "unpainted": True, "keys": [], "edits": 0, "stability": [],
+    return {"name": rig_name, "ok": False, "min_iou": min_iou, "unpainted": True, "keys": [], "edits": 0, "stability": [],
             "loo": None, "warnings": notices.warnings, "notes": notices.notes, "earlier": None,
             "seconds": round(seconds, 3), "fit_seconds": 0.0, "loo_seconds": 0.0, "rig": None, "report": None}
 

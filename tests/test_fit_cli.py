@@ -257,12 +257,21 @@ def test_unreachable_min_iou_exits_1_and_still_writes_the_outputs(loop, tmp_path
     r = run("fit", loop["paint"] / "job.json", "-o", out, "--json", "--min-iou", "0.9")
     assert r.exit_code == 1, (r.output, r.exception)
     summary = json.loads(r.stdout)
-    assert summary["ok"] is False and summary["keys"][0]["ok"] is False
+    assert summary["ok"] is False and summary["keys"][0]["ok"] is False and summary["min_iou"] == 0.9
     assert summary["keys"][0]["iou"] < 0.9
     assert (out / "rig.json").is_file() and (out / "report.html").is_file()
-    # the same fit passes a threshold it does reach
+    # printed, the key's line and a last word say which threshold it missed, and where to look
+    r = run("fit", loop["paint"] / "job.json", "-o", tmp_path / "printed", "--min-iou", "0.9")
+    assert r.exit_code == 1
+    lines = r.stdout.splitlines()
+    assert lines[0].startswith("key0: IoU ") and lines[0].endswith("(below min_iou 0.9)")
+    (last,) = [line for line in lines if line.startswith("not ok:")]
+    assert last.startswith("not ok: 1 of 1 keys below min_iou 0.9") and "difference images" in last
+    # the same fit passes a threshold it does reach, and says nothing of it
     r = run("fit", loop["paint"] / "job.json", "-o", tmp_path / "low", "--json", "--min-iou", "0.0")
-    assert r.exit_code == 0
+    assert r.exit_code == 0 and json.loads(r.stdout)["min_iou"] == 0.0
+    r = run("fit", loop["paint"] / "job.json", "-o", tmp_path / "low_printed", "--min-iou", "0.0")
+    assert r.exit_code == 0 and "below min_iou" not in r.stdout and "not ok:" not in r.stdout
 
 
 def test_quiet_prints_nothing_and_gives_no_progress(loop, tmp_path, stub_fit):
