@@ -82,7 +82,7 @@ def coupling_for(targets: Sequence[np.ndarray], weights: Sequence[float], shape:
 
 
 _features = jax.jit(coupling_features, static_argnums=1)  # (raw, free, scale)
-_unpack = jax.jit(unpack, static_argnums=3)  # (raw, fixed, anchor, free, scale); eager, its vmap is traced again at every call
+_unpack = jax.jit(unpack, static_argnums=3)  # (raw, fixed, anchor, free, scale): called eagerly, its vmap was traced at every call
 
 
 class Start(NamedTuple):
@@ -198,7 +198,7 @@ class RigSolver:
         per_key = []
         for k in range(self.n_keys):
             params_k = type(fixed.params)(*(x[k] for x in fixed.params))
-            per_key.append(from_edit_params(_unpack(jnp.asarray(raw[k], dt), params_k, fixed.anchor, tuple(self.free), self.scale), count))
+            per_key.append(from_edit_params(_unpack(jnp.asarray(raw[k], dt), params_k, fixed.anchor, self.free, self.scale), count))
         return stack_keys(per_key)
 
     # ------------------------------------------------------------ scoring (the hard model)
@@ -330,7 +330,7 @@ class RigSolver:
         parts, ws = [own], [1.0]
         for mid in self.mids[k]:
             params_l = type(fixed.params)(*(x[mid.neighbour] for x in fixed.params))
-            parts.append(_unpack(jnp.asarray(raw[mid.neighbour], dt), params_l, fixed.anchor, tuple(self.free), self.scale))
+            parts.append(_unpack(jnp.asarray(raw[mid.neighbour], dt), params_l, fixed.anchor, self.free, self.scale))
             ws.append(0.5)  # halfway: MODEL.md's blend gives each key weight ½ there
         g = self.blocks[0][k].w_self.shape[0]
         parts += [own] * (g - len(parts))

@@ -389,8 +389,7 @@ def test_between_keys_renders_the_rig_along_the_sweep(tmp_path: Path):
     assert p01.plain_stability == 0.0 and p12.plain_stability == 0.0
     assert p01.sweep_lights == 17
     assert p01.angle_deg == pytest.approx(np.degrees(np.arccos(lights[0] @ lights[1])))
-    # the light halfway: on the great circle, as far from both keys (here the middle key's light, k0 → k1's
-    # halfway is between k0 and k1)
+    # the light halfway: on the great circle through the pair's two lights, as far from each
     for p, (la, lb) in ((p01, (lights[0], lights[1])), (p12, (lights[1], lights[2]))):
         h = p.halfway_light
         assert np.linalg.norm(h) == pytest.approx(1.0)
